@@ -1,0 +1,341 @@
+"""Typed, frozen run configuration; its canonical JSON is hashed into the run's identity.
+
+Pure Python (no jax import) so that grid specs can be validated and queued quickly.
+Defaults are the paper's Table 5 values (SPEC §4).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import types
+import typing
+from dataclasses import dataclass, field
+from typing import Any
+
+from tasrp.env.params import NOISE_MODES, SCENARIOS, EnvParams
+
+ALGORITHM_NAMES = (
+    "mappo",
+    "happo",
+    "hatrpo",
+    "macpo",
+    "tasrp",
+    "tasrp-no-teacher",
+    "tasrp-no-gate",
+    "tasrp-no-residual",
+    "tasrp-no-cost",
+    "tasrp-no-gate-no-cost",
+)
+VALIDATION_SCENARIOS = ("random", "blocking", "gate")
+
+
+class ConfigError(ValueError):
+    """A configuration value is unknown, mistyped or out of range.
+
+    `key` is the dotted path of the offending field, `value` what was given and
+    `allowed` a human-readable description of what is accepted.
+    """
+
+    def __init__(self, key: str, value: Any, allowed: str) -> None:
+        self.key, self.value, self.allowed = key, value, allowed
+        super().__init__(f"{key}: {value!r} is not allowed; expected {allowed}")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Shared training hyper-parameters (Table 5); identical for every algorithm."""
+
+    num_envs: int = 1024
+    rollout_length: int = 24  # H
+    num_minibatches: int = 8
+    update_epochs: int = 4  # K
+    total_env_steps: int = 409_600_000  # environment transitions: 400,000 steps x 1024 envs
+    learning_rate: float = 2e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_eps: float = 0.2
+    entropy_coef: float = 0.003
+    value_coef: float = 0.5  # eta_r (and eta_c) of Eq. 35
+    max_grad_norm: float = 0.5
+    hidden_sizes: tuple[int, ...] = (256, 256)
+    init_log_std: float = -0.7
+    normalize_observations: bool = True
+    normalize_values: bool = True
+    curve_every_env_steps: int = 1_048_576  # training-curve cadence
+    iterations_per_chunk: int = 0  # 0: chosen by the worker from the budget
+
+    @property
+    def steps_per_iteration(self) -> int:
+        return self.num_envs * self.rollout_length
+
+    @property
+    def num_iterations(self) -> int:
+        return max(1, self.total_env_steps // self.steps_per_iteration)
+
+
+@dataclass(frozen=True)
+class TasrpConfig:
+    """TASRP's structure (sections 4.2-4.5, Table 5) and the ablation flags of Table 10."""
+
+    residual_max: float = 0.22  # delta_max, Eq. 19
+    alpha_max: float = 1.0  # Eq. 24
+    obstacle_influence: float = 1.4  # d_inf^obs, Eq. 23
+    boundary_influence: float = 0.35  # m_inf^bnd, Eq. 23
+    risk_exponent: float = 1.4  # gamma_r, Eq. 23
+    teacher_influence: float = 1.6  # d_inf^tea, Eq. 26
+    teacher_max: float = 0.22  # |delta_tea| bound, Eq. 28
+    blocking_weight: float = 1.0  # eta_b, Eq. 26 (the paper gives no value)
+    aux_weight: float = 0.30  # lambda_aux, Eq. 29
+    blocking_reward_gain: float = 0.35  # lambda_blk, Eq. 38
+    progress_reward_gain: float = 0.20  # lambda_prog, Eq. 38
+    blocking_threshold: float = 0.1  # tau_blk, Eq. 38 (the paper gives no value)
+    cost_budget: float = 0.25  # C, Eq. 37
+    lagrange_lr: float = 0.05  # beta, Eq. 37
+    lagrange_max: float = 10.0
+    lagrange_init: float = 0.0
+    # Ablation switches (SPEC §4).
+    use_teacher: bool = True
+    use_explicit_risk: bool = True
+    use_residual: bool = True
+    use_cost: bool = True
+
+
+@dataclass(frozen=True)
+class TrustRegionConfig:
+    """HATRPO / MACPO step parameters (SPEC §4)."""
+
+    max_kl: float = 0.01
+    cg_iterations: int = 10
+    cg_damping: float = 0.1
+    line_search_steps: int = 10
+    line_search_decay: float = 0.8
+    cost_budget: float = 0.25  # MACPO: budget on the batch cost-to-go
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Evaluation protocol (section 5.2, SPEC §6)."""
+
+    scenarios: tuple[str, ...] = VALIDATION_SCENARIOS
+    rounds: int = 10
+    instances: int = 512
+    seed: int = 2026_1214  # no training run uses this stream
+
+
+ABLATION_FLAGS: dict[str, dict[str, bool]] = {
+    "tasrp": {},
+    "tasrp-no-teacher": {"use_teacher": False},
+    "tasrp-no-gate": {"use_explicit_risk": False},
+    "tasrp-no-residual": {"use_residual": False, "use_teacher": False},
+    "tasrp-no-cost": {"use_cost": False},
+    "tasrp-no-gate-no-cost": {"use_explicit_risk": False, "use_cost": False},
+}
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything that defines one run: its canonical JSON hash is the run identity."""
+
+    algorithm: str = "tasrp"
+    seed: int = 0
+    env: EnvParams = field(default_factory=EnvParams)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    tasrp: TasrpConfig = field(default_factory=TasrpConfig)
+    trust_region: TrustRegionConfig = field(default_factory=TrustRegionConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+
+    def __post_init__(self) -> None:
+        if self.algorithm not in ALGORITHM_NAMES:
+            raise ConfigError("algorithm", self.algorithm, f"one of {list(ALGORITHM_NAMES)}")
+        expected = {**dataclasses.asdict(TasrpConfig()), **ABLATION_FLAGS.get(self.algorithm, {})}
+        if self.algorithm in ABLATION_FLAGS:
+            for flag in ("use_teacher", "use_explicit_risk", "use_residual", "use_cost"):
+                if getattr(self.tasrp, flag) != expected[flag]:
+                    raise ConfigError(
+                        f"tasrp.{flag}",
+                        getattr(self.tasrp, flag),
+                        f"{expected[flag]} for algorithm {self.algorithm!r} (flags follow the name)",
+                    )
+
+    @property
+    def scenario(self) -> str:
+        return self.env.scenario
+
+    @property
+    def noise(self) -> str:
+        return self.env.noise
+
+    def to_dict(self) -> dict[str, Any]:
+        return _jsonable(dataclasses.asdict(self))
+
+    def canonical_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+
+    def config_hash(self) -> str:
+        """sha256 of the canonical JSON: the run's identity in the database."""
+        return hashlib.sha256(self.canonical_json().encode()).hexdigest()
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+def make_run_config(
+    algorithm: str = "tasrp",
+    scenario: str = "mixed",
+    noise: str = "clean",
+    seed: int = 0,
+    **sections: dict[str, Any],
+) -> RunConfig:
+    """Build a validated RunConfig from plain values (as read from a grid spec).
+
+    `sections` maps a section name (`env`, `train`, `tasrp`, `trust_region`, `eval`) to
+    field overrides. Raises ConfigError naming the dotted key on any bad key, type or value.
+    """
+    if scenario not in SCENARIOS:
+        raise ConfigError("scenario", scenario, f"one of {list(SCENARIOS)}")
+    if noise not in NOISE_MODES:
+        raise ConfigError("noise", noise, f"one of {list(NOISE_MODES)}")
+    if algorithm not in ALGORITHM_NAMES:
+        raise ConfigError("algorithm", algorithm, f"one of {list(ALGORITHM_NAMES)}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**31:
+        raise ConfigError("seed", seed, "an integer in [0, 2**31)")
+    classes = {
+        "env": EnvParams,
+        "train": TrainConfig,
+        "tasrp": TasrpConfig,
+        "trust_region": TrustRegionConfig,
+        "eval": EvalConfig,
+    }
+    built: dict[str, Any] = {}
+    for name, overrides in sections.items():
+        if name not in classes:
+            raise ConfigError(name, overrides, f"a section among {sorted(classes)}")
+        if not isinstance(overrides, dict):
+            raise ConfigError(name, overrides, "a mapping of field: value")
+        built[name] = overrides
+    env_over = dict(built.pop("env", {}))
+    for key in ("scenario", "noise"):
+        if key in env_over:
+            raise ConfigError(f"env.{key}", env_over[key], f"the grid axis `{key}`, not env.{key}")
+    env_over.update(scenario=scenario, noise=noise)
+    tasrp_over = {**ABLATION_FLAGS.get(algorithm, {}), **built.pop("tasrp", {})}
+    kwargs = {
+        "env": _build_section("env", EnvParams, env_over),
+        "tasrp": _build_section("tasrp", TasrpConfig, tasrp_over),
+    }
+    for name, overrides in built.items():
+        kwargs[name] = _build_section(name, classes[name], overrides)
+    config = RunConfig(algorithm=algorithm, seed=seed, **kwargs)
+    validate_ranges(config)
+    return config
+
+
+def _build_section(section: str, cls: type, overrides: dict[str, Any]) -> Any:
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    values = {}
+    for key, value in overrides.items():
+        if key not in names:
+            raise ConfigError(f"{section}.{key}", value, f"a field among {sorted(names)}")
+        values[key] = _coerce(f"{section}.{key}", hints[key], value)
+    try:
+        return cls(**values)
+    except ConfigError:
+        raise
+    except ValueError as err:
+        raise ConfigError(section, overrides, str(err)) from None
+
+
+def _coerce(key: str, hint: Any, value: Any) -> Any:
+    """Check `value` against the field's type; tuples come from YAML lists."""
+    origin = typing.get_origin(hint)
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(key, value, "true or false")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(key, value, "an integer")
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(key, value, "a number")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(key, value, "a string")
+        return value
+    if origin is tuple:
+        args = typing.get_args(hint)
+        if not isinstance(value, list | tuple):
+            raise ConfigError(key, value, "a list")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(key, args[0], v) for v in value)
+        if len(value) != len(args):
+            raise ConfigError(key, value, f"a list of {len(args)} values")
+        return tuple(_coerce(key, a, v) for a, v in zip(args, value, strict=True))
+    if isinstance(hint, types.UnionType):
+        raise ConfigError(key, value, f"{hint}")
+    return value
+
+
+# Bounds that catch typos and absurd budgets before anything is queued.
+_RANGES: dict[str, tuple[float, float]] = {
+    "train.num_envs": (1, 1_048_576),
+    "train.rollout_length": (1, 4096),
+    "train.num_minibatches": (1, 4096),
+    "train.update_epochs": (1, 100),
+    "train.total_env_steps": (1, 100_000_000_000),
+    "train.learning_rate": (1e-8, 1.0),
+    "train.gamma": (0.0, 1.0),
+    "train.gae_lambda": (0.0, 1.0),
+    "train.clip_eps": (1e-4, 1.0),
+    "train.entropy_coef": (0.0, 1.0),
+    "train.max_grad_norm": (1e-6, 1e6),
+    "train.curve_every_env_steps": (1, 100_000_000_000),
+    "train.iterations_per_chunk": (0, 10_000_000),
+    "eval.rounds": (1, 1000),
+    "eval.instances": (1, 1_048_576),
+    "eval.seed": (0, 2**31 - 1),
+    "env.episode_actions": (1, 100_000),
+    "tasrp.cost_budget": (0.0, 1e6),
+    "trust_region.max_kl": (1e-8, 10.0),
+}
+
+
+def validate_ranges(config: RunConfig) -> None:
+    """Reject out-of-range numbers and inconsistent shapes with the dotted key."""
+    flat = {}
+    for section in ("train", "eval", "env", "tasrp", "trust_region"):
+        for key, value in dataclasses.asdict(getattr(config, section)).items():
+            flat[f"{section}.{key}"] = value
+    for key, (low, high) in _RANGES.items():
+        value = flat[key]
+        if not low <= value <= high:
+            raise ConfigError(key, value, f"a value in [{low}, {high}]")
+    train = config.train
+    batch = train.num_envs * train.rollout_length
+    if batch % train.num_minibatches:
+        raise ConfigError(
+            "train.num_minibatches",
+            train.num_minibatches,
+            f"a divisor of num_envs * rollout_length = {batch}",
+        )
+    if train.total_env_steps < batch:
+        raise ConfigError(
+            "train.total_env_steps", train.total_env_steps, f"at least one iteration ({batch})"
+        )
+    if any(h <= 0 for h in train.hidden_sizes) or not train.hidden_sizes:
+        raise ConfigError("train.hidden_sizes", train.hidden_sizes, "positive layer widths")
+    unknown = [s for s in config.eval.scenarios if s not in VALIDATION_SCENARIOS]
+    if unknown or len(set(config.eval.scenarios)) != len(config.eval.scenarios):
+        raise ConfigError(
+            "eval.scenarios", list(config.eval.scenarios), f"distinct values of {list(VALIDATION_SCENARIOS)}"
+        )
