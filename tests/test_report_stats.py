@@ -117,6 +117,15 @@ def test_iqm_hand_computed_n_not_multiple_of_four():
     assert stats.iqm(np.array(scores, dtype=float).reshape(5, 2)) == pytest.approx(21.0)
 
 
+def _batched_mean(replicates):
+    return replicates.mean(axis=(1, 2))
+
+
+def test_batched_iqm_matches_iqm_per_replicate():
+    stack = np.random.default_rng(5).normal(size=(4, 5, 3))
+    assert np.allclose(stats.batched_iqm(stack), [stats.iqm(r) for r in stack])
+
+
 def test_stratified_bootstrap_is_deterministic_and_contains_the_estimate():
     rng = np.random.default_rng(7)
     scores = rng.normal(0.7, 0.05, size=(10, 3))
@@ -132,13 +141,13 @@ def test_stratified_bootstrap_resamples_within_each_task():
     # Task 0 scores are all 0, task 1 all 1: resampling within tasks keeps three of each in
     # every replicate, so the replicate mean is exactly 0.5; pooled resampling would not.
     scores = np.array([[0.0, 1.0]] * 3)
-    low, high = stats.stratified_bootstrap_ci(scores, statistic=np.mean, reps=200, seed=0)
+    low, high = stats.stratified_bootstrap_ci(scores, statistic=_batched_mean, reps=200, seed=0)
     assert low == pytest.approx(0.5) and high == pytest.approx(0.5)
 
 
 def test_bootstrap_of_the_mean_matches_the_normal_interval_for_a_large_sample():
     x = np.random.default_rng(11).normal(0.0, 1.0, size=400)
-    low, high = stats.stratified_bootstrap_ci(x, statistic=np.mean, reps=2000, seed=1)
+    low, high = stats.stratified_bootstrap_ci(x, statistic=_batched_mean, reps=2000, seed=1)
     half = 1.959964 * np.std(x, ddof=1) / math.sqrt(x.size)
     assert (high - low) / 2 == pytest.approx(half, rel=0.1)
     assert (low + high) / 2 == pytest.approx(np.mean(x), abs=0.2 * half)
@@ -147,6 +156,8 @@ def test_bootstrap_of_the_mean_matches_the_normal_interval_for_a_large_sample():
 def test_bootstrap_rejects_incomplete_scores():
     with pytest.raises(ValueError, match="NaN"):
         stats.stratified_bootstrap_ci([[0.1, np.nan], [0.2, 0.3]])
+    with pytest.raises(ValueError, match="one value per replicate"):
+        stats.stratified_bootstrap_ci([0.1, 0.2], statistic=np.mean, reps=10)
 
 
 def test_seed_score_matrix_means_rounds_and_keeps_complete_runs():

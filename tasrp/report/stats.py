@@ -150,21 +150,28 @@ def iqm(scores: ArrayLike) -> float:
     return float(scipy_stats.trim_mean(x, proportiontocut=0.25))
 
 
+def batched_iqm(replicates: np.ndarray) -> np.ndarray:
+    """IQM of each replicate: `[reps, runs, tasks]` -> `[reps]` (same definition as `iqm`)."""
+    flat = np.asarray(replicates, dtype=float).reshape(len(replicates), -1)
+    return scipy_stats.trim_mean(flat, proportiontocut=0.25, axis=1)
+
+
 def stratified_bootstrap_ci(
     scores: ArrayLike,
-    statistic: Callable[[np.ndarray], float] = iqm,
+    statistic: Callable[[np.ndarray], np.ndarray] = batched_iqm,
     reps: int = 2000,
     confidence: float = 0.95,
     seed: int = 0,
 ) -> tuple[float, float]:
-    """Percentile confidence interval of `statistic(scores)` by stratified bootstrap.
+    """Percentile confidence interval of an aggregate score by stratified bootstrap.
 
     `scores` is `[runs, tasks]` (here: training seeds x validation scenarios; a 1-D
     `[runs]` is one task). Each replicate resamples the runs with replacement
-    independently within every task column (rliable's stratified bootstrap), then applies
-    `statistic` to the `[runs, tasks]` replicate. Returns the (1 - confidence) / 2 and
-    (1 + confidence) / 2 percentiles of the `reps` replicate statistics. Deterministic for
-    a fixed `seed`.
+    independently within every task column (rliable's stratified bootstrap). `statistic`
+    maps the stack of replicates `[reps, runs, tasks]` to `[reps]` (vectorised, so that
+    thousands of replicates cost milliseconds; the default is the IQM). Returns the
+    (1 - confidence) / 2 and (1 + confidence) / 2 percentiles of the replicate
+    statistics. Deterministic for a fixed `seed`.
     """
     matrix = np.asarray(scores, dtype=float)
     if matrix.ndim == 1:
@@ -179,7 +186,9 @@ def stratified_bootstrap_ci(
     rng = np.random.default_rng(seed)
     picks = rng.integers(0, runs, size=(reps, runs, tasks))
     replicates = matrix[picks, np.arange(tasks)]  # [reps, runs, tasks]
-    values = np.array([statistic(replicate) for replicate in replicates])
+    values = np.asarray(statistic(replicates), dtype=float)
+    if values.shape != (reps,):
+        raise ValueError(f"statistic must return one value per replicate, got {values.shape}")
     tail = (1.0 - confidence) / 2.0 * 100.0
     low, high = np.percentile(values, [tail, 100.0 - tail])
     return float(low), float(high)
