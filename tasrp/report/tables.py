@@ -1,0 +1,836 @@
+"""Tables 2, 6, 7, 8, 9 and 10 rebuilt from evaluation and run frames, beside the paper's.
+
+Inputs (long formats; see docs/reports.md):
+
+- evaluations: one row per (run, validation scenario, round) with columns
+  `run_id, algorithm, noise, seed, scenario, round` and the metric columns
+  `success_rate, obstacle_crash_rate, boundary_crash_rate, inter_uav_collisions`;
+- runs: one row per run with `run_id, algorithm, scenario` (the *training* layout
+  distribution), `noise, seed, git_commit, device_name, wall_time_s, throughput`.
+
+Every table enumerates the paper's full grid of cells. A cell without data is never
+filled in: its `ours` says MISSING and the table lists which algorithm / scenario /
+noise is absent and which grid file would produce it.
+
+Cell statistics (SPEC §6): a rate cell is the mean ± sample std over all evaluation
+rounds of the matching runs (with one training seed: the paper's 10 rounds); its 95 %
+t-interval uses the same rounds. A collision cell is the count summed over the rounds of
+a run, averaged over runs. Across training seeds each cell also carries the IQM of the
+per-run scores and its stratified bootstrap CI (NaN with a single seed).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from tasrp.report import paper_values as pv
+from tasrp.report import stats
+
+EVALUATION_COLUMNS = ("run_id", "algorithm", "noise", "scenario", "round", *pv.METRICS)
+RUN_COLUMNS = (
+    "run_id",
+    "algorithm",
+    "scenario",
+    "noise",
+    "seed",
+    "git_commit",
+    "device_name",
+    "wall_time_s",
+    "throughput",
+)
+GRID_FILES = {
+    "main": "experiments/paper-main.yaml",
+    "noise": "experiments/paper-noise.yaml",
+    "ablation": "experiments/paper-ablation.yaml",
+}
+MISSING = "MISSING"
+
+
+def grid_for(algorithm: str, noise: str) -> str:
+    """The grid spec whose runs fill a cell: noisy -> paper-noise, ablation variants ->
+    paper-ablation, everything else (the five main methods, clean) -> paper-main."""
+    if noise == "noisy":
+        return GRID_FILES["noise"]
+    if algorithm.startswith("tasrp-"):
+        return GRID_FILES["ablation"]
+    return GRID_FILES["main"]
+
+
+@dataclass(frozen=True)
+class MissingCell:
+    """A table cell with no data: what is absent and which grid file would produce it."""
+
+    algorithm: str
+    noise: str
+    scenario: str | None  # None: the cell spans all scenarios (or none, as in Table 8)
+    metric: str | None
+    reason: str
+    grid: str
+
+    def describe(self) -> str:
+        where = [f"algorithm={self.algorithm}", f"noise={self.noise}"]
+        if self.scenario is not None:
+            where.append(f"scenario={self.scenario}")
+        if self.metric is not None:
+            where.append(f"metric={self.metric}")
+        return f"{MISSING}: {' '.join(where)} ({self.reason}); fill with {self.grid}"
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """The runs behind a table, the commits they were built from and the devices used."""
+
+    run_ids: tuple[str, ...]
+    commits: tuple[str, ...]
+    devices: tuple[str, ...]
+
+    @classmethod
+    def from_runs(cls, runs: pd.DataFrame, run_ids: Sequence) -> Provenance:
+        used = runs[runs["run_id"].isin(list(run_ids))]
+        return cls(
+            run_ids=tuple(sorted(str(r) for r in used["run_id"].unique())),
+            commits=tuple(sorted(str(c) for c in used["git_commit"].dropna().unique())),
+            devices=tuple(sorted(str(d) for d in used["device_name"].dropna().unique())),
+        )
+
+    def to_dict(self) -> dict[str, list[str]]:
+        return {
+            "run_ids": list(self.run_ids),
+            "commits": list(self.commits),
+            "devices": list(self.devices),
+        }
+
+
+@dataclass(frozen=True)
+class ReportTable:
+    """A rendered table: the full frame (display strings and numbers), the columns shown
+    in Markdown / LaTeX, its caption, provenance and missing cells."""
+
+    name: str
+    caption: str
+    frame: pd.DataFrame
+    display_columns: tuple[str, ...]
+    provenance: Provenance
+    missing: tuple[MissingCell, ...] = field(default=())
+
+    @property
+    def display(self) -> pd.DataFrame:
+        return self.frame.loc[:, list(self.display_columns)]
+
+
+# --------------------------------------------------------------------------- inputs
+
+
+def _require_columns(frame: pd.DataFrame, columns: Sequence[str], what: str) -> None:
+    absent = [c for c in columns if c not in frame.columns]
+    if absent:
+        raise ValueError(f"{what} frame lacks columns {absent}; expected at least {list(columns)}")
+
+
+def select_evaluations(
+    evaluations: pd.DataFrame, runs: pd.DataFrame, training_scenario: str | None = None
+) -> pd.DataFrame:
+    """Check both frames and keep the evaluation rows of runs trained on `training_scenario`.
+
+    With `training_scenario=None` every run is used, but runs of one algorithm and noise
+    trained on different layout distributions are refused rather than pooled.
+    """
+    _require_columns(evaluations, EVALUATION_COLUMNS, "evaluation")
+    _require_columns(runs, RUN_COLUMNS, "runs")
+    unknown_scenarios = set(evaluations["scenario"]) - set(pv.SCENARIO_ORDER)
+    if unknown_scenarios:
+        raise ValueError(
+            f"evaluation scenarios {sorted(unknown_scenarios)} are not validation scenarios "
+            f"{list(pv.SCENARIO_ORDER)}"
+        )
+    orphans = set(evaluations["run_id"]) - set(runs["run_id"])
+    if orphans:
+        raise ValueError(f"evaluations of runs absent from the runs frame: {sorted(orphans)}")
+    if training_scenario is not None:
+        keep = runs.loc[runs["scenario"] == training_scenario, "run_id"]
+        return evaluations[evaluations["run_id"].isin(keep)]
+    used = evaluations[["run_id", "algorithm", "noise"]].drop_duplicates()
+    trained = used.merge(runs[["run_id", "scenario"]], on="run_id")
+    distributions = trained.groupby(["algorithm", "noise"])["scenario"].unique()
+    mixed = {k: sorted(v) for k, v in distributions.items() if len(v) > 1}
+    if mixed:
+        raise ValueError(
+            f"runs trained on different layout distributions would be pooled: {mixed}; "
+            "pass training_scenario to choose one"
+        )
+    return evaluations
+
+
+# --------------------------------------------------------------------------- cells
+
+
+def scenario_cells(
+    evaluations: pd.DataFrame,
+    bootstrap_reps: int = 2000,
+    bootstrap_seed: int = 0,
+) -> pd.DataFrame:
+    """Per (algorithm, noise, scenario, metric) statistics of our evaluation rounds.
+
+    `evaluations`: `[rows, EVALUATION_COLUMNS]`, one row per round. Returns
+    `[algorithm, noise, scenario, metric, n_runs, n_rounds, value, mean, std, ci_low,
+    ci_high, iqm, iqm_low, iqm_high]`, where `value` is what the table shows (rates: mean
+    over pooled rounds; counts: per-run total over rounds, averaged over runs).
+    `bootstrap_reps=0` skips the cross-seed bootstrap (iqm_low / iqm_high NaN).
+    """
+    by = ["algorithm", "noise", "scenario"]
+    pooled = stats.summarize_rounds(evaluations, by, pv.METRICS)
+    rows = []
+    for cell in pooled.itertuples(index=False):
+        group = evaluations[
+            (evaluations["algorithm"] == cell.algorithm)
+            & (evaluations["noise"] == cell.noise)
+            & (evaluations["scenario"] == cell.scenario)
+        ]
+        per_run = group.groupby("run_id")[cell.metric]
+        is_count = cell.metric in pv.COUNT_METRICS
+        scores = (per_run.sum(min_count=1) if is_count else per_run.mean()).dropna()
+        iqm_low, iqm_high = (
+            stats.stratified_bootstrap_ci(
+                scores.to_numpy(), reps=bootstrap_reps, seed=bootstrap_seed
+            )
+            if len(scores) > 1 and bootstrap_reps > 0
+            else (math.nan, math.nan)
+        )
+        rows.append(
+            {
+                "algorithm": cell.algorithm,
+                "noise": cell.noise,
+                "scenario": cell.scenario,
+                "metric": cell.metric,
+                "n_runs": len(scores),
+                "n_rounds": cell.n,
+                "value": float(scores.mean()) if is_count else cell.mean,
+                "mean": cell.mean,
+                "std": cell.std,
+                "ci_low": cell.ci_low,
+                "ci_high": cell.ci_high,
+                "iqm": stats.iqm(scores.to_numpy()),
+                "iqm_low": iqm_low,
+                "iqm_high": iqm_high,
+            }
+        )
+    columns = [
+        *by, "metric", "n_runs", "n_rounds", "value", "mean", "std",
+        "ci_low", "ci_high", "iqm", "iqm_low", "iqm_high",
+    ]
+    return pd.DataFrame(rows, columns=columns)
+
+
+def _lookup(frame: pd.DataFrame, **key: object) -> pd.Series | None:
+    mask = np.ones(len(frame), dtype=bool)
+    for column, value in key.items():
+        mask &= (frame[column] == value).to_numpy()
+    hits = frame[mask]
+    if len(hits) > 1:
+        raise ValueError(f"more than one row for {key}")
+    return None if hits.empty else hits.iloc[0]
+
+
+# --------------------------------------------------------------------------- formatting
+
+
+def _fmt(value: float, digits: int) -> str:
+    return "n/a" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _fmt_count(value: float) -> str:
+    if not np.isfinite(value):
+        return "n/a"
+    return f"{value:.0f}" if float(value).is_integer() else f"{value:.1f}"
+
+
+def _fmt_metric(metric: str, value: float, digits: int = 3) -> str:
+    return _fmt_count(value) if metric in pv.COUNT_METRICS else _fmt(value, digits)
+
+
+def _fmt_mean_std(mean: float, std: float, digits: int) -> str:
+    return f"{_fmt(mean, digits)} ± {_fmt(std, digits)}"
+
+
+def _fmt_interval(low: float, high: float, digits: int = 3) -> str:
+    return f"[{_fmt(low, digits)}, {_fmt(high, digits)}]"
+
+
+def _fmt_iqm(cell: pd.Series, metric: str) -> str:
+    if cell["n_runs"] < 2:
+        return "n/a (1 seed)"
+    low, high = (_fmt_metric(metric, cell[k]) for k in ("iqm_low", "iqm_high"))
+    return f"{_fmt_metric(metric, cell['iqm'])} [{low}, {high}]"
+
+
+def _ours_cell(cell: pd.Series | None, metric: str) -> str:
+    if cell is None:
+        return MISSING
+    if metric in pv.COUNT_METRICS:
+        return _fmt_count(cell["value"])
+    return _fmt_mean_std(cell["mean"], cell["std"], 3)
+
+
+def _missing_cell(
+    algorithm: str, noise: str, scenario: str | None, metric: str | None, reason: str
+) -> MissingCell:
+    return MissingCell(algorithm, noise, scenario, metric, reason, grid_for(algorithm, noise))
+
+
+def _unique(cells: Sequence[MissingCell]) -> tuple[MissingCell, ...]:
+    return tuple(dict.fromkeys(cells))
+
+
+def _absence_reason(cells: pd.DataFrame, algorithm: str, noise: str, scenario: str) -> str:
+    has_run = ((cells["algorithm"] == algorithm) & (cells["noise"] == noise)).any()
+    if not has_run:
+        return "no evaluated runs"
+    has_scenario = (
+        (cells["algorithm"] == algorithm)
+        & (cells["noise"] == noise)
+        & (cells["scenario"] == scenario)
+    ).any()
+    return "metric not recorded" if has_scenario else "no evaluation on this scenario"
+
+
+# --------------------------------------------------------------------------- per-scenario tables
+
+
+def _per_scenario_rows(
+    cells: pd.DataFrame,
+    algorithms: Sequence[str],
+    metrics: Sequence[str],
+    paper: pd.DataFrame,
+    paper_text: Callable[[pd.Series, str], str],
+    ours_text: Callable[[pd.Series | None, str], str],
+) -> tuple[list[dict], list[MissingCell]]:
+    rows, missing = [], []
+    for scenario in pv.SCENARIO_ORDER:
+        for metric in metrics:
+            for algorithm in algorithms:
+                cell = _lookup(
+                    cells, algorithm=algorithm, noise="clean", scenario=scenario, metric=metric
+                )
+                reference = _lookup(paper, algorithm=algorithm, scenario=scenario, metric=metric)
+                gap = None
+                if cell is None:
+                    reason = _absence_reason(cells, algorithm, "clean", scenario)
+                    # Only an unrecorded metric is metric-specific; absent runs span all.
+                    gap_metric = metric if reason == "metric not recorded" else None
+                    gap = _missing_cell(algorithm, "clean", scenario, gap_metric, reason)
+                    missing.append(gap)
+                rows.append(
+                    {
+                        "scenario": scenario,
+                        "metric": metric,
+                        "algorithm": algorithm,
+                        "ours": ours_text(cell, metric),
+                        "paper": paper_text(reference, metric),
+                        "n_runs": 0 if cell is None else int(cell["n_runs"]),
+                        "n_rounds": 0 if cell is None else int(cell["n_rounds"]),
+                        "missing": "" if gap is None else gap.describe(),
+                        "_cell": cell,
+                        "_paper": reference,
+                    }
+                )
+    return rows, missing
+
+
+def _table6_paper_text(reference: pd.Series, metric: str) -> str:
+    if metric in pv.COUNT_METRICS:
+        return _fmt_count(reference["mean"])
+    return _fmt_mean_std(reference["mean"], reference["std"], 2)
+
+
+def _numeric(rows: list[dict], fields: dict[str, tuple[str, str]]) -> pd.DataFrame:
+    """Turn `_cell` / `_paper` series in `rows` into numeric columns; `fields` maps an
+    output column to (source, field)."""
+    out = []
+    for row in rows:
+        record = {k: v for k, v in row.items() if not k.startswith("_")}
+        for column, (source, name) in fields.items():
+            series = row[source]
+            record[column] = math.nan if series is None else float(series[name])
+        out.append(record)
+    return pd.DataFrame(out)
+
+
+def build_table6(
+    evaluations: pd.DataFrame,
+    runs: pd.DataFrame,
+    training_scenario: str | None = None,
+    bootstrap_reps: int = 2000,
+    bootstrap_seed: int = 0,
+) -> ReportTable:
+    """Table 6: per scenario and metric, each main method's mean ± std (clean)."""
+    evaluations = select_evaluations(evaluations, runs, training_scenario)
+    main = evaluations[
+        evaluations["algorithm"].isin(pv.MAIN_ALGORITHMS) & (evaluations["noise"] == "clean")
+    ]
+    cells = scenario_cells(main, bootstrap_reps, bootstrap_seed)
+    rows, missing = _per_scenario_rows(
+        cells, pv.MAIN_ALGORITHMS, pv.METRICS, pv.table6(), _table6_paper_text, _ours_cell
+    )
+    for row in rows:
+        row["iqm_seeds"] = "" if row["_cell"] is None else _fmt_iqm(row["_cell"], row["metric"])
+    frame = _numeric(
+        rows,
+        {
+            "ours_value": ("_cell", "value"),
+            "ours_mean": ("_cell", "mean"),
+            "ours_std": ("_cell", "std"),
+            "ours_iqm": ("_cell", "iqm"),
+            "ours_iqm_low": ("_cell", "iqm_low"),
+            "ours_iqm_high": ("_cell", "iqm_high"),
+            "paper_mean": ("_paper", "mean"),
+            "paper_std": ("_paper", "std"),
+        },
+    )
+    return ReportTable(
+        name="table6",
+        caption=(
+            "Table 6. Main comparison over the three validation scenarios (clean observations): "
+            "rates as mean ± sample std over evaluation rounds; inter-UAV collisions summed "
+            "over the rounds of a run (averaged over runs). iqm_seeds: IQM across training "
+            "seeds [95 % stratified bootstrap CI]."
+        ),
+        frame=frame,
+        display_columns=(
+            "scenario", "metric", "algorithm", "ours", "paper", "n_runs", "n_rounds",
+            "iqm_seeds", "missing",
+        ),
+        provenance=Provenance.from_runs(runs, main["run_id"].unique()),
+        missing=_unique(missing),
+    )
+
+
+def build_table7(
+    evaluations: pd.DataFrame, runs: pd.DataFrame, training_scenario: str | None = None
+) -> ReportTable:
+    """Table 7: 95 % t-intervals of success and obstacle-crash rates per scenario (clean)."""
+    evaluations = select_evaluations(evaluations, runs, training_scenario)
+    main = evaluations[
+        evaluations["algorithm"].isin(pv.MAIN_ALGORITHMS) & (evaluations["noise"] == "clean")
+    ]
+    cells = scenario_cells(main, bootstrap_reps=0)
+
+    def ours(cell: pd.Series | None, metric: str) -> str:
+        return MISSING if cell is None else _fmt_interval(cell["ci_low"], cell["ci_high"])
+
+    def paper(reference: pd.Series, metric: str) -> str:
+        return _fmt_interval(reference["low"], reference["high"])
+
+    metrics = ("success_rate", "obstacle_crash_rate")
+    rows, missing = _per_scenario_rows(cells, pv.MAIN_ALGORITHMS, metrics, pv.table7(), paper, ours)
+    frame = _numeric(
+        rows,
+        {
+            "ours_mean": ("_cell", "mean"),
+            "ours_low": ("_cell", "ci_low"),
+            "ours_high": ("_cell", "ci_high"),
+            "paper_low": ("_paper", "low"),
+            "paper_high": ("_paper", "high"),
+        },
+    )
+    return ReportTable(
+        name="table7",
+        caption=(
+            "Table 7. 95 % t-intervals mean ± t(0.975, n - 1) s / sqrt(n) over the evaluation "
+            "rounds (n = 10 rounds of one policy reproduces the paper's Table 7 from Table 6)."
+        ),
+        frame=frame,
+        display_columns=(
+            "scenario", "metric", "algorithm", "ours", "paper", "n_runs", "n_rounds", "missing",
+        ),
+        provenance=Provenance.from_runs(runs, main["run_id"].unique()),
+        missing=_unique(missing),
+    )
+
+
+def build_table10(
+    evaluations: pd.DataFrame,
+    runs: pd.DataFrame,
+    training_scenario: str | None = None,
+    bootstrap_reps: int = 2000,
+    bootstrap_seed: int = 0,
+) -> ReportTable:
+    """Table 10: TASRP and its five ablation variants per scenario and metric (clean)."""
+    evaluations = select_evaluations(evaluations, runs, training_scenario)
+    ablation = evaluations[
+        evaluations["algorithm"].isin(pv.ABLATION_ALGORITHMS) & (evaluations["noise"] == "clean")
+    ]
+    cells = scenario_cells(ablation, bootstrap_reps, bootstrap_seed)
+
+    def paper(reference: pd.Series, metric: str) -> str:
+        return _fmt_metric(metric, reference["value"], 2)
+
+    rows, missing = _per_scenario_rows(
+        cells, pv.ABLATION_ALGORITHMS, pv.METRICS, pv.table10(), paper, _ours_cell
+    )
+    for row in rows:
+        row["iqm_seeds"] = "" if row["_cell"] is None else _fmt_iqm(row["_cell"], row["metric"])
+    frame = _numeric(
+        rows,
+        {
+            "ours_value": ("_cell", "value"),
+            "ours_mean": ("_cell", "mean"),
+            "ours_std": ("_cell", "std"),
+            "ours_iqm": ("_cell", "iqm"),
+            "paper_value": ("_paper", "value"),
+        },
+    )
+    return ReportTable(
+        name="table10",
+        caption=(
+            "Table 10. Ablation study (clean observations): TASRP and its variants without the "
+            "goal teacher, risk gating, dual-head residual, safety-cost critic, and gating + "
+            "cost critic; statistics as in Table 6 (the paper prints no spread)."
+        ),
+        frame=frame,
+        display_columns=(
+            "scenario", "metric", "algorithm", "ours", "paper", "n_runs", "n_rounds",
+            "iqm_seeds", "missing",
+        ),
+        provenance=Provenance.from_runs(runs, ablation["run_id"].unique()),
+        missing=_unique(missing),
+    )
+
+
+# --------------------------------------------------------------------------- cross-scenario tables
+
+
+def _complete_scenarios(
+    cells: pd.DataFrame, algorithm: str, noise: str, metric: str
+) -> tuple[pd.DataFrame, MissingCell | None]:
+    """The per-scenario cells of one (algorithm, noise, metric), and the gap if any
+    scenario lacks them (metric-specific only when other metrics exist there)."""
+    runs_cells = cells[(cells["algorithm"] == algorithm) & (cells["noise"] == noise)]
+    mine = runs_cells[runs_cells["metric"] == metric]
+    lacking = [s for s in pv.SCENARIO_ORDER if s not in set(mine["scenario"])]
+    if not lacking:
+        return mine, None
+    unevaluated = [s for s in pv.SCENARIO_ORDER if s not in set(runs_cells["scenario"])]
+    if len(unevaluated) == len(pv.SCENARIO_ORDER):
+        return mine, _missing_cell(algorithm, noise, None, None, "no evaluated runs")
+    if lacking == unevaluated:
+        reason = f"no evaluation on {', '.join(lacking)}"
+        return mine, _missing_cell(algorithm, noise, None, None, reason)
+    reason = f"metric not recorded on {', '.join(lacking)}"
+    return mine, _missing_cell(algorithm, noise, None, metric, reason)
+
+
+def build_table2(
+    evaluations: pd.DataFrame, runs: pd.DataFrame, training_scenario: str | None = None
+) -> ReportTable:
+    """Table 2: min-max over the three scenarios of each main method's cell value (clean)."""
+    evaluations = select_evaluations(evaluations, runs, training_scenario)
+    main = evaluations[
+        evaluations["algorithm"].isin(pv.MAIN_ALGORITHMS) & (evaluations["noise"] == "clean")
+    ]
+    cells = scenario_cells(main, bootstrap_reps=0)
+    paper = pv.table2()
+    rows, missing = [], []
+    for algorithm in pv.MAIN_ALGORITHMS:
+        for metric in pv.METRICS:
+            mine, gap = _complete_scenarios(cells, algorithm, "clean", metric)
+            reference = _lookup(paper, algorithm=algorithm, metric=metric)
+            if gap:
+                missing.append(gap)
+                low = high = math.nan
+                ours = MISSING
+            else:
+                low, high = float(mine["value"].min()), float(mine["value"].max())
+                ours = f"{_fmt_metric(metric, low)}–{_fmt_metric(metric, high)}"
+            rows.append(
+                {
+                    "algorithm": algorithm,
+                    "metric": metric,
+                    "ours": ours,
+                    "paper": (
+                        f"{_fmt_metric(metric, reference['low'], 2)}–"
+                        f"{_fmt_metric(metric, reference['high'], 2)}"
+                    ),
+                    "missing": "" if gap is None else gap.describe(),
+                    "ours_low": low,
+                    "ours_high": high,
+                    "paper_low": float(reference["low"]),
+                    "paper_high": float(reference["high"]),
+                }
+            )
+    return ReportTable(
+        name="table2",
+        caption=(
+            "Table 2. Summary ranges (min–max over the three validation scenarios of the "
+            "Table 6 cell values), clean observations."
+        ),
+        frame=pd.DataFrame(rows),
+        display_columns=("algorithm", "metric", "ours", "paper", "missing"),
+        provenance=Provenance.from_runs(runs, main["run_id"].unique()),
+        missing=_unique(missing),
+    )
+
+
+def build_table9(
+    evaluations: pd.DataFrame,
+    runs: pd.DataFrame,
+    training_scenario: str | None = None,
+    bootstrap_reps: int = 2000,
+    bootstrap_seed: int = 0,
+) -> ReportTable:
+    """Table 9: clean vs noisy, rates averaged over the three scenarios, collisions summed.
+
+    A cell needs all three scenarios; the IQM across seeds pools (seed, scenario) scores
+    with the bootstrap stratified by scenario (rates only).
+    """
+    evaluations = select_evaluations(evaluations, runs, training_scenario)
+    chosen = evaluations[evaluations["algorithm"].isin(pv.NOISE_ALGORITHMS)]
+    cells = scenario_cells(chosen, bootstrap_reps=0)
+    paper = pv.table9()
+    rows, missing = [], []
+    for algorithm in pv.NOISE_ALGORITHMS:
+        for noise in ("clean", "noisy"):
+            for metric in pv.METRICS:
+                mine, gap = _complete_scenarios(cells, algorithm, noise, metric)
+                reference = _lookup(paper, algorithm=algorithm, noise=noise, metric=metric)
+                value, iqm_text = math.nan, ""
+                if gap:
+                    missing.append(gap)
+                else:
+                    reduce = np.sum if metric in pv.COUNT_METRICS else np.mean
+                    value = float(reduce(mine["value"].to_numpy()))
+                    if metric not in pv.COUNT_METRICS:
+                        iqm_text = _cross_scenario_iqm(
+                            chosen, algorithm, noise, metric, bootstrap_reps, bootstrap_seed
+                        )
+                rows.append(
+                    {
+                        "algorithm": algorithm,
+                        "noise": noise,
+                        "metric": metric,
+                        "ours": MISSING if gap else _fmt_metric(metric, value),
+                        "paper": _fmt_metric(metric, reference["value"]),
+                        "n_runs": int(mine["n_runs"].max()) if len(mine) else 0,
+                        "iqm_seeds": iqm_text,
+                        "missing": "" if gap is None else gap.describe(),
+                        "ours_value": value,
+                        "paper_value": float(reference["value"]),
+                    }
+                )
+    return ReportTable(
+        name="table9",
+        caption=(
+            "Table 9. Robustness under clean and noisy observations: rates averaged over the "
+            "three validation scenarios, inter-UAV collisions summed over them."
+        ),
+        frame=pd.DataFrame(rows),
+        display_columns=(
+            "algorithm", "noise", "metric", "ours", "paper", "n_runs", "iqm_seeds", "missing",
+        ),
+        provenance=Provenance.from_runs(runs, chosen["run_id"].unique()),
+        missing=_unique(missing),
+    )
+
+
+def _cross_scenario_iqm(
+    evaluations: pd.DataFrame, algorithm: str, noise: str, metric: str, reps: int, seed: int
+) -> str:
+    cell = evaluations[(evaluations["algorithm"] == algorithm) & (evaluations["noise"] == noise)]
+    matrix, run_ids = stats.seed_score_matrix(cell, metric, pv.SCENARIO_ORDER)
+    if len(run_ids) < 2:
+        return "n/a (1 seed)"
+    low, high = stats.stratified_bootstrap_ci(matrix, reps=reps, seed=seed)
+    return f"{_fmt(stats.iqm(matrix), 3)} {_fmt_interval(low, high)}"
+
+
+# --------------------------------------------------------------------------- Table 8
+
+
+def build_table8(runs: pd.DataFrame, training_scenario: str | None = None) -> ReportTable:
+    """Table 8: our training wall time and env steps/s beside the paper's A30 hours.
+
+    Uses the clean runs of the five main methods that report a wall time; the ratio to
+    MAPPO divides by MAPPO's mean wall time (ours) or 30.55 h (paper).
+    """
+    _require_columns(runs, RUN_COLUMNS, "runs")
+    chosen = runs[
+        runs["algorithm"].isin(pv.MAIN_ALGORITHMS)
+        & (runs["noise"] == "clean")
+        & runs["wall_time_s"].notna()
+    ]
+    if training_scenario is not None:
+        chosen = chosen[chosen["scenario"] == training_scenario]
+    paper = pv.table8().set_index("algorithm")
+    hours = chosen.groupby("algorithm")["wall_time_s"].mean() / 3600.0
+    throughput = chosen.groupby("algorithm")["throughput"].mean()
+    mappo_hours = hours.get("mappo", math.nan)
+    rows, missing = [], []
+    for algorithm in pv.MAIN_ALGORITHMS:
+        mine = chosen[chosen["algorithm"] == algorithm]
+        gap = None
+        if mine.empty:
+            gap = _missing_cell(algorithm, "clean", None, None, "no finished run with a wall time")
+            missing.append(gap)
+        ours_hours = hours.get(algorithm, math.nan)
+        rows.append(
+            {
+                "algorithm": algorithm,
+                "ours_hours": MISSING if gap else _fmt(ours_hours, 3),
+                "ours_env_steps_per_s": (
+                    MISSING if gap else _fmt(throughput.get(algorithm, math.nan), 0)
+                ),
+                "ours_ratio_to_mappo": MISSING if gap else _fmt(ours_hours / mappo_hours, 3),
+                "paper_hours": f"{paper.loc[algorithm, 'hours']:.2f}",
+                "paper_days": f"{paper.loc[algorithm, 'days']:.3f}",
+                "paper_ratio_to_mappo": _fmt(
+                    paper.loc[algorithm, "hours"] / paper.loc["mappo", "hours"], 3
+                ),
+                "n_runs": len(mine),
+                "devices": ", ".join(sorted(mine["device_name"].dropna().astype(str).unique())),
+                "missing": "" if gap is None else gap.describe(),
+                "ours_hours_value": ours_hours,
+                "ours_env_steps_per_s_value": throughput.get(algorithm, math.nan),
+                "paper_hours_value": float(paper.loc[algorithm, "hours"]),
+            }
+        )
+    return ReportTable(
+        name="table8",
+        caption=(
+            "Table 8. Training wall time (mean over runs, hours) and throughput (env steps/s) "
+            f"beside the paper's times on one {pv.TABLE8_DEVICE}; compare hours only for runs "
+            "at the paper's budget (4.096e8 transitions)."
+        ),
+        frame=pd.DataFrame(rows),
+        display_columns=(
+            "algorithm", "ours_hours", "ours_env_steps_per_s", "ours_ratio_to_mappo",
+            "paper_hours", "paper_days", "paper_ratio_to_mappo", "n_runs", "devices", "missing",
+        ),
+        provenance=Provenance.from_runs(runs, chosen["run_id"].unique()),
+        missing=_unique(missing),
+    )
+
+
+def build_all_tables(
+    evaluations: pd.DataFrame,
+    runs: pd.DataFrame,
+    training_scenario: str | None = None,
+    bootstrap_reps: int = 2000,
+    bootstrap_seed: int = 0,
+) -> dict[str, ReportTable]:
+    """Every table, keyed by name (table2, table6, table7, table8, table9, table10)."""
+    boot = {"bootstrap_reps": bootstrap_reps, "bootstrap_seed": bootstrap_seed}
+    return {
+        "table2": build_table2(evaluations, runs, training_scenario),
+        "table6": build_table6(evaluations, runs, training_scenario, **boot),
+        "table7": build_table7(evaluations, runs, training_scenario),
+        "table8": build_table8(runs, training_scenario),
+        "table9": build_table9(evaluations, runs, training_scenario, **boot),
+        "table10": build_table10(evaluations, runs, training_scenario, **boot),
+    }
+
+
+# --------------------------------------------------------------------------- writers
+
+
+def _markdown_cell(value: object) -> str:
+    return str(value).replace("|", "\\|").replace("\n", " ")
+
+
+def to_markdown(table: ReportTable) -> str:
+    """The table as GitHub Markdown: caption, pipe table, missing cells, provenance."""
+    display = table.display
+    lines = [f"**{table.caption}**", ""]
+    lines.append("| " + " | ".join(_markdown_cell(c) for c in display.columns) + " |")
+    lines.append("|" + "|".join("---" for _ in display.columns) + "|")
+    for row in display.itertuples(index=False):
+        lines.append("| " + " | ".join(_markdown_cell(v) for v in row) + " |")
+    lines.append("")
+    if table.missing:
+        lines.append(f"Missing cells ({len(table.missing)}):")
+        lines.append("")
+        lines.extend(f"- {cell.describe()}" for cell in table.missing)
+        lines.append("")
+    lines += ["Provenance:", ""]
+    lines.extend(f"- {line}" for line in _provenance_lines(table.provenance))
+    return "\n".join(lines) + "\n"
+
+
+def _provenance_lines(provenance: Provenance) -> list[str]:
+    def listing(values: tuple[str, ...]) -> str:
+        return ", ".join(values) if values else "none"
+
+    return [
+        f"Runs ({len(provenance.run_ids)}): {listing(provenance.run_ids)}",
+        f"Commits: {listing(provenance.commits)}",
+        f"Devices: {listing(provenance.devices)}",
+    ]
+
+
+_LATEX_SPECIALS = {
+    "\\": r"\textbackslash{}",
+    "&": r"\&",
+    "%": r"\%",
+    "$": r"\$",
+    "#": r"\#",
+    "_": r"\_",
+    "{": r"\{",
+    "}": r"\}",
+    "~": r"\textasciitilde{}",
+    "^": r"\textasciicircum{}",
+    "±": r"$\pm$",
+    "–": "--",
+}
+
+
+def latex_escape(text: object) -> str:
+    """Escape LaTeX's special characters (and map ± and the en dash) in one cell."""
+    return "".join(_LATEX_SPECIALS.get(ch, ch) for ch in str(text))
+
+
+def to_latex(table: ReportTable) -> str:
+    """The table as a booktabs `table` environment; provenance and gaps as comments."""
+    display = table.display
+    lines = [f"% {latex_escape(line)}" for line in _provenance_lines(table.provenance)]
+    lines.extend(f"% {latex_escape(cell.describe())}" for cell in table.missing)
+    lines += [
+        r"\begin{table}[ht]",
+        r"\centering",
+        r"\caption{" + latex_escape(table.caption) + "}",
+        r"\label{tab:" + table.name + "}",
+        r"\begin{tabular}{" + "l" * len(display.columns) + "}",
+        r"\toprule",
+        " & ".join(latex_escape(c) for c in display.columns) + r" \\",
+        r"\midrule",
+    ]
+    for row in display.itertuples(index=False):
+        lines.append(" & ".join(latex_escape(v) for v in row) + r" \\")
+    lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}"]
+    return "\n".join(lines) + "\n"
+
+
+def write_table(
+    table: ReportTable, out_dir: str | Path, name: str | None = None
+) -> dict[str, Path]:
+    """Write `<name>.md`, `<name>.tex`, `<name>.csv` (the full frame) and `<name>.json`
+    (caption, provenance, missing cells) into `out_dir`; returns the paths by suffix."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = name or table.name
+    paths = {suffix: out / f"{stem}.{suffix}" for suffix in ("md", "tex", "csv", "json")}
+    paths["md"].write_text(to_markdown(table), encoding="utf-8")
+    paths["tex"].write_text(to_latex(table), encoding="utf-8")
+    table.frame.to_csv(paths["csv"], index=False)
+    meta = {
+        "name": table.name,
+        "caption": table.caption,
+        "provenance": table.provenance.to_dict(),
+        "missing": [cell.describe() for cell in table.missing],
+    }
+    paths["json"].write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+    return paths
