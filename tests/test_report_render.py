@@ -233,8 +233,21 @@ def test_table8_wall_time_throughput_and_ratio(frames, all_tables):
     assert cell["paper_hours"] == "32.76" and cell["paper_days"] == "1.365"
     assert cell["paper_ratio_to_mappo"] == f"{32.76 / 30.55:.3f}"
     assert cell["devices"] == "NVIDIA H100, cpu"
+    assert cell["ours_env_steps"] == "n/a"  # the fixture has no env_steps_done column
     assert _row(table, algorithm="macpo")["ours_hours"] == tables.MISSING
     assert {m.algorithm for m in table.missing} == {"happo", "hatrpo", "macpo"}
+
+
+def test_table8_ignores_untrained_runs_and_shows_env_steps(frames):
+    _, runs = frames
+    runs = runs.assign(env_steps_done=[4096.0, 8192.0, 2048.0, 1.0, 1.0])
+    runs.loc[runs.run_id == "r-tasrp-1", "wall_time_s"] = 0.0  # the database's "not yet"
+    table = tables.build_table8(runs)
+    cell = _row(table, algorithm="tasrp")
+    assert cell["n_runs"] == 1
+    assert cell["ours_hours"] == f"{1800.0 / 3600.0:.3f}"
+    assert cell["ours_env_steps"] == "4096"
+    assert table.provenance.run_ids == ("r-mappo-0", "r-tasrp-0")
 
 
 def test_provenance_names_runs_commits_and_devices(all_tables):
@@ -329,7 +342,7 @@ def curve_fixture() -> pd.DataFrame:
     for algorithm in ("tasrp", "mappo", "tasrp-no-cost"):
         for seed in (0, 1):
             for step in range(0, 200_000, 20_000):
-                for metric in pv.METRICS:
+                for metric in (*pv.RATE_METRICS, "collision_rate"):
                     rows.append(
                         {
                             "run_id": f"c-{algorithm}-{seed}",
@@ -396,7 +409,8 @@ def test_figure4_and_5_panels(tmp_path):
     ]
     assert four.figure.axes[0].get_title().startswith("(a) Obstacle crash rate")
     five = figures.build_figure5(curves)
-    assert five.figure.axes[0].get_ylabel() == "inter-UAV collisions (count)"
+    assert five.figure.axes[0].get_ylabel() == "inter-UAV collisions per finished episode"
+    assert set(five.missing) == {f"{a}:collision_rate" for a in ("happo", "hatrpo", "macpo")}
     _check_png(figures.write_figure(four, tmp_path, dpi=DPI), four.figure)
     _check_png(figures.write_figure(five, tmp_path, dpi=DPI), five.figure)
 

@@ -50,6 +50,8 @@ METRIC_AXIS_LABELS = {
     "obstacle_crash_rate": "obstacle crash rate (fraction of episodes)",
     "boundary_crash_rate": "boundary crash rate (fraction of episodes)",
     "inter_uav_collisions": "inter-UAV collisions (count)",
+    "collision_rate": "inter-UAV collisions per finished episode",
+    "collisions": "inter-UAV collisions per curve window (count)",
 }
 STEP_AXIS_LABEL = "environment steps (transitions)"
 MISSING_NOTE = "missing data"
@@ -166,7 +168,7 @@ def _plot_curves(ax: Axes, curves: pd.DataFrame, metric: str, algorithms: Sequen
                 low, high = np.clip(low, 0.0, 1.0), np.clip(high, 0.0, 1.0)
             ax.fill_between(steps, low, high, color=colour, alpha=0.2, lw=0)
     ax.set_xlabel(STEP_AXIS_LABEL)
-    ax.set_ylabel(METRIC_AXIS_LABELS[metric])
+    ax.set_ylabel(METRIC_AXIS_LABELS.get(metric, metric))
     ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
     ax.grid(alpha=0.3)
     if len(missing) < len(algorithms):
@@ -239,13 +241,18 @@ def build_figure5(
     curves: pd.DataFrame,
     algorithms: Sequence[str] = pv.MAIN_ALGORITHMS,
     training_scenario: str = "mixed",
+    metric: str = "collision_rate",
 ) -> ReportFigure:
-    """Figure 5: inter-UAV collisions vs env steps."""
+    """Figure 5: inter-UAV collisions vs env steps.
+
+    The trainer's curves log `collision_rate` (collisions per finished episode, which does
+    not depend on the curve cadence) and `collisions` (a count per curve window).
+    """
     return _curve_figure(
         "figure5",
         "Figure 5. Inter-UAV collisions during training (mean over seeds, band ±1 std).",
         curves,
-        [("inter_uav_collisions", "Inter-UAV collisions")],
+        [(metric, "Inter-UAV collisions")],
         algorithms,
         training_scenario,
     )

@@ -655,20 +655,24 @@ def _cross_scenario_iqm(
 def build_table8(runs: pd.DataFrame, training_scenario: str | None = None) -> ReportTable:
     """Table 8: our training wall time and env steps/s beside the paper's A30 hours.
 
-    Uses the clean runs of the five main methods that report a wall time; the ratio to
-    MAPPO divides by MAPPO's mean wall time (ours) or 30.55 h (paper).
+    Uses the clean runs of the five main methods with a positive wall time (the database
+    stores 0 until a run has trained); the ratio to MAPPO divides by MAPPO's mean wall
+    time (ours) or 30.55 h (paper). An optional `env_steps_done` column is shown as the
+    mean number of transitions trained, so that hours are compared at equal budgets.
     """
     _require_columns(runs, RUN_COLUMNS, "runs")
     chosen = runs[
         runs["algorithm"].isin(pv.MAIN_ALGORITHMS)
         & (runs["noise"] == "clean")
-        & runs["wall_time_s"].notna()
+        & (runs["wall_time_s"].fillna(0.0) > 0.0)
     ]
     if training_scenario is not None:
         chosen = chosen[chosen["scenario"] == training_scenario]
     paper = pv.table8().set_index("algorithm")
     hours = chosen.groupby("algorithm")["wall_time_s"].mean() / 3600.0
     throughput = chosen.groupby("algorithm")["throughput"].mean()
+    has_steps = "env_steps_done" in chosen.columns
+    env_steps = chosen.groupby("algorithm")["env_steps_done"].mean() if has_steps else None
     mappo_hours = hours.get("mappo", math.nan)
     rows, missing = [], []
     for algorithm in pv.MAIN_ALGORITHMS:
@@ -686,6 +690,7 @@ def build_table8(runs: pd.DataFrame, training_scenario: str | None = None) -> Re
                     MISSING if gap else _fmt(throughput.get(algorithm, math.nan), 0)
                 ),
                 "ours_ratio_to_mappo": MISSING if gap else _fmt(ours_hours / mappo_hours, 3),
+                "ours_env_steps": _env_steps_text(env_steps, algorithm, gap),
                 "paper_hours": f"{paper.loc[algorithm, 'hours']:.2f}",
                 "paper_days": f"{paper.loc[algorithm, 'days']:.3f}",
                 "paper_ratio_to_mappo": _fmt(
@@ -709,11 +714,20 @@ def build_table8(runs: pd.DataFrame, training_scenario: str | None = None) -> Re
         frame=pd.DataFrame(rows),
         display_columns=(
             "algorithm", "ours_hours", "ours_env_steps_per_s", "ours_ratio_to_mappo",
+            "ours_env_steps",
             "paper_hours", "paper_days", "paper_ratio_to_mappo", "n_runs", "devices", "missing",
         ),
         provenance=Provenance.from_runs(runs, chosen["run_id"].unique()),
         missing=_unique(missing),
     )
+
+
+def _env_steps_text(
+    env_steps: pd.Series | None, algorithm: str, gap: MissingCell | None
+) -> str:
+    if gap is not None:
+        return MISSING
+    return "n/a" if env_steps is None else _fmt(env_steps.get(algorithm, math.nan), 0)
 
 
 def build_all_tables(
