@@ -250,6 +250,31 @@ def test_table8_ignores_untrained_runs_and_shows_env_steps(frames):
     assert table.provenance.run_ids == ("r-mappo-0", "r-tasrp-0")
 
 
+def test_unrecorded_metric_is_missing_for_that_metric_only(frames):
+    evaluations, runs = frames
+    gappy = evaluations.copy()
+    gappy.loc[gappy.algorithm == "mappo", "boundary_crash_rate"] = np.nan
+    table6 = tables.build_table6(gappy, runs, bootstrap_reps=0)
+    cell = _row(table6, scenario="random", metric="boundary_crash_rate", algorithm="mappo")
+    assert cell["ours"] == tables.MISSING
+    assert "metric=boundary_crash_rate (metric not recorded)" in cell["missing"]
+    assert _row(table6, scenario="random", metric="success_rate", algorithm="mappo")["ours"] != (
+        tables.MISSING
+    )
+    table2 = tables.build_table2(gappy, runs)
+    reason = _row(table2, algorithm="mappo", metric="boundary_crash_rate")["missing"]
+    assert "metric not recorded on random, blocking; no evaluation on gate" in reason
+
+
+def test_no_evaluations_at_all_gives_an_all_missing_table(frames):
+    evaluations, runs = frames
+    built = tables.build_all_tables(evaluations.iloc[0:0], runs, bootstrap_reps=0)
+    for name in ("table2", "table6", "table7", "table9", "table10"):
+        assert (built[name].frame["ours"] == tables.MISSING).all(), name
+        assert built[name].provenance.run_ids == ()
+    assert len(built["table6"].missing) == 5 * 3  # every (method, scenario)
+
+
 def test_provenance_names_runs_commits_and_devices(all_tables):
     provenance = all_tables["table6"].provenance
     assert provenance.run_ids == ("r-mappo-0", "r-tasrp-0", "r-tasrp-1")

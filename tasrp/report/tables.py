@@ -522,7 +522,10 @@ def _complete_scenarios(
     if lacking == unevaluated:
         reason = f"no evaluation on {', '.join(lacking)}"
         return mine, _missing_cell(algorithm, noise, None, None, reason)
-    reason = f"metric not recorded on {', '.join(lacking)}"
+    unrecorded = [s for s in lacking if s not in unevaluated]
+    reason = f"metric not recorded on {', '.join(unrecorded)}"
+    if unevaluated:
+        reason += f"; no evaluation on {', '.join(unevaluated)}"
     return mine, _missing_cell(algorithm, noise, None, metric, reason)
 
 
