@@ -128,9 +128,12 @@ class Grid:
 
 
 def load_grid(path: str | Path) -> Grid:
-    """Read, parse and expand a grid spec; raises GridSpecError on any problem."""
-    path = Path(path)
-    source = _read_text(path)
+    """Read, parse and expand a grid spec file; raises GridSpecError on any problem."""
+    return parse_grid(_read_text(Path(path)), path)
+
+
+def parse_grid(source: str, path: str | Path = "<string>") -> Grid:
+    """Parse and expand grid-spec text (`path` names it in messages)."""
     spec = parse_spec(source, path)
     return Grid(path=str(path), spec=spec, source=source, cells=expand(spec, path))
 

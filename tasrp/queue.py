@@ -1,0 +1,334 @@
+"""The run queue: queuing grids, atomic claims, leases, retries.
+
+A run moves queued -> running -> done, or back to queued after a failure or an expired
+lease until `max_attempts` claims were used, then to failed. A lease belongs to one
+(worker id, attempt) pair and expires `lease_seconds` after the last heartbeat, measured
+on the database's clock. Claiming reclaims expired leases and takes the oldest queued run
+in one transaction: `BEGIN IMMEDIATE` on SQLite (one writer at a time), `FOR UPDATE SKIP
+LOCKED` on PostgreSQL (concurrent claimers skip each other's rows).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sqlalchemy import delete, func, insert, select, update
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from tasrp.grid import Grid
+from tasrp.jobs import LeaseLost
+from tasrp.store.clock import db_epoch
+from tasrp.store.database import Database
+from tasrp.store.schema import Experiment, ExperimentRun, Run
+
+DEFAULT_LEASE_SECONDS = 60.0
+ERROR_TEXT_LIMIT = 20_000
+_QUEUE_RETRIES = 3  # concurrent queuing of one grid on PostgreSQL can collide on the hash
+
+
+@dataclass(frozen=True)
+class Lease:
+    """A claimed run, held by `worker_id` for attempt number `attempt`."""
+
+    run_id: int
+    worker_id: str
+    attempt: int
+    config_hash: str
+    config_json: str
+
+
+@dataclass(frozen=True)
+class QueueReport:
+    """What queuing a grid did."""
+
+    experiment: str
+    cells: int
+    added: int  # new runs
+    existing: int  # cells whose run was already in the database
+    requeued: int  # failed runs put back (retry_failed)
+    unlinked: int  # runs no longer in the spec, removed from this experiment (kept as runs)
+
+
+def enqueue_grid(db: Database, grid: Grid, *, retry_failed: bool = False) -> QueueReport:
+    """Create or update the experiment and queue every cell not yet in the database.
+
+    The experiment's runs become exactly the spec's cells. Finished runs are never redone;
+    with `retry_failed`, runs that failed are queued again with a fresh attempt budget.
+    """
+    for attempt in range(_QUEUE_RETRIES):
+        try:
+            with db.session() as session:
+                return _enqueue(session, grid, retry_failed)
+        except IntegrityError:
+            if attempt == _QUEUE_RETRIES - 1:
+                raise
+    raise AssertionError("unreachable")
+
+
+def _enqueue(session: Session, grid: Grid, retry_failed: bool) -> QueueReport:
+    now = session.scalar(select(db_epoch()))
+    experiment = session.scalar(select(Experiment).where(Experiment.name == grid.name))
+    if experiment is None:
+        experiment = Experiment(name=grid.name, created_at=now)
+        session.add(experiment)
+    experiment.description = grid.spec.description
+    experiment.spec_path = grid.path
+    experiment.spec_yaml = grid.source
+    experiment.updated_at = now
+    session.flush()
+
+    by_hash = {cell.config.config_hash(): cell for cell in grid.cells}
+    known = dict(
+        session.execute(
+            select(Run.config_hash, Run.id).where(Run.config_hash.in_(list(by_hash)))
+        ).all()
+    )
+    new_runs = [
+        Run(
+            config_hash=config_hash,
+            config_json=cell.config.canonical_json(),
+            algorithm=cell.algorithm,
+            scenario=cell.scenario,
+            noise=cell.noise,
+            seed=cell.seed,
+            total_env_steps=cell.config.train.total_env_steps,
+            max_attempts=grid.spec.max_attempts,
+            created_at=now,
+        )
+        for config_hash, cell in by_hash.items()
+        if config_hash not in known
+    ]
+    session.add_all(new_runs)
+    session.flush()
+    wanted = set(known.values()) | {run.id for run in new_runs}
+
+    linked = set(
+        session.scalars(
+            select(ExperimentRun.run_id).where(ExperimentRun.experiment_id == experiment.id)
+        )
+    )
+    stale = linked - wanted
+    if stale:
+        session.execute(
+            delete(ExperimentRun).where(
+                ExperimentRun.experiment_id == experiment.id, ExperimentRun.run_id.in_(stale)
+            )
+        )
+    missing = sorted(wanted - linked)
+    if missing:
+        session.execute(
+            insert(ExperimentRun), [{"experiment_id": experiment.id, "run_id": i} for i in missing]
+        )
+    requeued = 0
+    if retry_failed:
+        requeued = session.execute(
+            update(Run)
+            .where(Run.id.in_(wanted), Run.status == "failed")
+            .values(status="queued", attempts=0, error=None, finished_at=None)
+        ).rowcount
+    return QueueReport(
+        experiment=grid.name,
+        cells=len(by_hash),
+        added=len(new_runs),
+        existing=len(known),
+        requeued=requeued,
+        unlinked=len(stale),
+    )
+
+
+def experiment_id(db: Database, name: str) -> int:
+    """The id of experiment `name`; KeyError if there is none."""
+    with db.session(write=False) as session:
+        found = session.scalar(select(Experiment.id).where(Experiment.name == name))
+    if found is None:
+        raise KeyError(name)
+    return found
+
+
+def _owned(lease: Lease):  # noqa: ANN202 - a SQL boolean clause
+    return (
+        (Run.id == lease.run_id)
+        & (Run.worker_id == lease.worker_id)
+        & (Run.attempts == lease.attempt)
+        & (Run.status == "running")
+    )
+
+
+def reclaim_expired(session: Session) -> int:
+    """Requeue (or fail, once attempts are used up) every run whose lease has expired."""
+    now = session.scalar(select(db_epoch()))
+    expired = session.execute(
+        select(Run.id, Run.worker_id, Run.attempts, Run.max_attempts)
+        .where(Run.status == "running", Run.lease_expires_at < now)
+        .with_for_update(skip_locked=True)
+    ).all()
+    for run_id, worker_id, attempts, max_attempts in expired:
+        status = "failed" if attempts >= max_attempts else "queued"
+        session.execute(
+            update(Run)
+            .where(Run.id == run_id, Run.status == "running", Run.attempts == attempts)
+            .values(
+                status=status,
+                lease_expires_at=None,
+                finished_at=now if status == "failed" else None,
+                error=f"attempt {attempts}: lease of worker {worker_id} expired "
+                "(no heartbeat: the worker died, hung or lost the database)",
+            )
+        )
+    return len(expired)
+
+
+def claim_run(
+    db: Database,
+    worker_id: str,
+    *,
+    lease_seconds: float = DEFAULT_LEASE_SECONDS,
+    experiment: int | None = None,
+    run_id: int | None = None,
+) -> Lease | None:
+    """Atomically take the oldest queued run (of `experiment`, or run `run_id` itself).
+
+    Expired leases are reclaimed first, in the same transaction. Returns None when nothing
+    is claimable.
+    """
+    with db.session() as session:
+        reclaim_expired(session)
+        now = db_epoch()
+        candidate = select(Run.id).where(Run.status == "queued")
+        if experiment is not None:
+            members = select(ExperimentRun.run_id).where(ExperimentRun.experiment_id == experiment)
+            candidate = candidate.where(Run.id.in_(members))
+        if run_id is not None:
+            candidate = candidate.where(Run.id == run_id)
+        candidate = candidate.order_by(Run.id).limit(1).with_for_update(skip_locked=True)
+        row = session.execute(
+            update(Run)
+            .where(Run.id == candidate.scalar_subquery(), Run.status == "queued")
+            .values(
+                status="running",
+                worker_id=worker_id,
+                attempts=Run.attempts + 1,
+                heartbeat_at=now,
+                lease_expires_at=now + lease_seconds,
+                started_at=now,
+                finished_at=None,
+            )
+            .returning(Run.id, Run.attempts, Run.config_hash, Run.config_json)
+        ).first()
+    if row is None:
+        return None
+    return Lease(
+        run_id=row.id,
+        worker_id=worker_id,
+        attempt=row.attempts,
+        config_hash=row.config_hash,
+        config_json=row.config_json,
+    )
+
+
+def _lost(lease: Lease) -> LeaseLost:
+    return LeaseLost(f"run {lease.run_id} attempt {lease.attempt} is no longer {lease.worker_id}'s")
+
+
+def assert_owner(session: Session, lease: Lease) -> None:
+    """Lock the run row and check the lease is still ours; raises LeaseLost otherwise."""
+    held = session.scalar(select(Run.id).where(_owned(lease)).with_for_update())
+    if held is None:
+        raise _lost(lease)
+
+
+def _update_owned(db: Database, lease: Lease, **values: object) -> None:
+    with db.session() as session:
+        done = session.execute(update(Run).where(_owned(lease)).values(**values)).rowcount
+    if done != 1:
+        raise _lost(lease)
+
+
+def heartbeat(db: Database, lease: Lease, lease_seconds: float = DEFAULT_LEASE_SECONDS) -> None:
+    """Extend the lease to `lease_seconds` from now (database clock); raises LeaseLost."""
+    now = db_epoch()
+    _update_owned(db, lease, heartbeat_at=now, lease_expires_at=now + lease_seconds)
+
+
+def report_progress(
+    db: Database,
+    lease: Lease,
+    env_step: int,
+    total_env_steps: int,
+    steps_per_second: float,
+    lease_seconds: float = DEFAULT_LEASE_SECONDS,
+) -> None:
+    """Store progress and renew the lease in one statement; raises LeaseLost."""
+    now = db_epoch()
+    _update_owned(
+        db,
+        lease,
+        env_steps_done=int(env_step),
+        total_env_steps=int(total_env_steps),
+        steps_per_second=float(steps_per_second),
+        progress_at=now,
+        heartbeat_at=now,
+        lease_expires_at=now + lease_seconds,
+    )
+
+
+def complete_run(db: Database, lease: Lease, wall_time_s: float) -> None:
+    """Mark the run done (its results are complete); raises LeaseLost."""
+    _update_owned(
+        db,
+        lease,
+        status="done",
+        finished_at=db_epoch(),
+        lease_expires_at=None,
+        error=None,
+        wall_time_s=Run.wall_time_s + wall_time_s,
+    )
+
+
+def fail_run(
+    db: Database, lease: Lease, error: str, wall_time_s: float, *, permanent: bool = False
+) -> str:
+    """Record a failed attempt: queued again while attempts remain, else failed.
+
+    `permanent` fails at once (an error no retry can fix). Returns the new status.
+    """
+    with db.session() as session:
+        assert_owner(session, lease)
+        max_attempts = session.scalar(select(Run.max_attempts).where(Run.id == lease.run_id))
+        status = "failed" if permanent or lease.attempt >= max_attempts else "queued"
+        session.execute(
+            update(Run)
+            .where(_owned(lease))
+            .values(
+                status=status,
+                error=f"attempt {lease.attempt}: {db.redact(error)}"[-ERROR_TEXT_LIMIT:],
+                lease_expires_at=None,
+                finished_at=db_epoch() if status == "failed" else None,
+                wall_time_s=Run.wall_time_s + wall_time_s,
+            )
+        )
+    return status
+
+
+def release_run(db: Database, lease: Lease, wall_time_s: float) -> None:
+    """Give a run back untouched (the worker was asked to stop): the attempt is not counted."""
+    _update_owned(
+        db,
+        lease,
+        status="queued",
+        attempts=Run.attempts - 1,
+        lease_expires_at=None,
+        wall_time_s=Run.wall_time_s + wall_time_s,
+    )
+
+
+def status_counts(db: Database, experiment: int | None = None) -> dict[str, int]:
+    """Number of runs per status (every status present, zero where none)."""
+    query = select(Run.status, func.count()).group_by(Run.status)
+    if experiment is not None:
+        members = select(ExperimentRun.run_id).where(ExperimentRun.experiment_id == experiment)
+        query = query.where(Run.id.in_(members))
+    with db.session(write=False) as session:
+        counts = dict(session.execute(query).all())
+    return {status: counts.get(status, 0) for status in ("queued", "running", "done", "failed")}

@@ -1,0 +1,237 @@
+"""Run queue: idempotent queuing, atomic claims across processes, leases, bounded retries."""
+
+from __future__ import annotations
+
+import multiprocessing
+import time
+
+import pytest
+from dbfixtures import tiny_grid
+from sqlalchemy import func, select
+
+from tasrp.jobs import LeaseLost
+from tasrp.queue import (
+    claim_run,
+    complete_run,
+    enqueue_grid,
+    experiment_id,
+    fail_run,
+    heartbeat,
+    release_run,
+    report_progress,
+    status_counts,
+)
+from tasrp.store.database import open_database
+from tasrp.store.schema import Experiment, ExperimentRun, Run
+
+
+def _count(db, table) -> int:
+    with db.session(write=False) as session:
+        return session.scalar(select(func.count()).select_from(table))
+
+
+def _run(db, run_id: int) -> Run:
+    with db.session(write=False) as session:
+        return session.get(Run, run_id)
+
+
+def test_queuing_a_grid_twice_adds_no_rows(db):
+    grid = tiny_grid(seeds="[0, 1, 2]", algorithms="[mappo, tasrp]")
+    first = enqueue_grid(db, grid)
+    assert (first.cells, first.added, first.existing) == (6, 6, 0)
+    counts = [_count(db, t) for t in (Run, Experiment, ExperimentRun)]
+    second = enqueue_grid(db, grid)
+    assert (second.added, second.existing, second.unlinked) == (0, 6, 0)
+    assert [_count(db, t) for t in (Run, Experiment, ExperimentRun)] == counts == [6, 1, 6]
+
+
+def test_changing_one_value_adds_exactly_the_new_cells(db):
+    enqueue_grid(db, tiny_grid(seeds="[0, 1]", algorithms="[mappo, tasrp]"))
+    report = enqueue_grid(db, tiny_grid(seeds="[0, 1, 2]", algorithms="[mappo, tasrp]"))
+    assert (report.added, report.existing) == (2, 4)  # seed 2 for both algorithms
+    assert _count(db, Run) == 6
+    with db.session(write=False) as session:
+        new = session.execute(select(Run.algorithm, Run.seed).where(Run.id > 4)).all()
+    assert sorted(new) == [("mappo", 2), ("tasrp", 2)]
+
+
+def test_changing_a_base_value_makes_new_runs_and_keeps_old_results(db):
+    enqueue_grid(db, tiny_grid(num_envs=16))
+    report = enqueue_grid(db, tiny_grid(num_envs=32))
+    assert (report.added, report.existing, report.unlinked) == (2, 0, 2)
+    assert _count(db, Run) == 4  # the 16-env runs stay, outside the experiment now
+    assert _count(db, ExperimentRun) == 2
+
+
+def test_a_run_shared_by_two_grids_is_one_run(db):
+    enqueue_grid(db, tiny_grid(name="main", algorithms="[mappo, tasrp]", seeds="[0]"))
+    report = enqueue_grid(db, tiny_grid(name="noise", noise="[clean, noisy]", seeds="[0]"))
+    assert (report.added, report.existing) == (1, 1)  # mappo-clean-0 is shared
+    assert _count(db, Run) == 3 and _count(db, ExperimentRun) == 4
+    assert status_counts(db, experiment_id(db, "noise"))["queued"] == 2
+
+
+def test_claims_take_runs_oldest_first_then_none(db):
+    enqueue_grid(db, tiny_grid(seeds="[0, 1, 2]"))
+    leases = [claim_run(db, "w", lease_seconds=30) for _ in range(3)]
+    assert [lease.run_id for lease in leases] == [1, 2, 3]
+    assert all(lease.attempt == 1 for lease in leases)
+    assert claim_run(db, "w", lease_seconds=30) is None
+    run = _run(db, 1)
+    assert (run.status, run.worker_id, run.attempts) == ("running", "w", 1)
+    assert run.lease_expires_at == pytest.approx(run.heartbeat_at + 30, abs=1e-3)
+
+
+def test_claims_can_be_scoped_to_an_experiment_or_a_run(db):
+    enqueue_grid(db, tiny_grid(name="a", seeds="[0]"))
+    enqueue_grid(db, tiny_grid(name="b", seeds="[1, 2]"))
+    only_b = experiment_id(db, "b")
+    assert claim_run(db, "w", experiment=only_b).run_id == 2
+    assert claim_run(db, "w", run_id=1).run_id == 1
+    assert claim_run(db, "w", run_id=1) is None  # already taken
+    assert claim_run(db, "w", experiment=only_b).run_id == 3
+    assert claim_run(db, "w", experiment=only_b) is None
+
+
+def test_heartbeat_extends_the_lease_on_the_database_clock(db):
+    enqueue_grid(db, tiny_grid(seeds="[0]"))
+    lease = claim_run(db, "w1", lease_seconds=30)
+    first = _run(db, lease.run_id).lease_expires_at
+    time.sleep(0.05)
+    heartbeat(db, lease, lease_seconds=30)
+    run = _run(db, lease.run_id)
+    assert run.lease_expires_at > first
+    assert run.lease_expires_at == pytest.approx(run.heartbeat_at + 30, abs=1e-3)
+    assert claim_run(db, "w2", lease_seconds=30) is None  # a live lease is not reclaimed
+
+
+def test_stale_lease_is_reclaimed_after_expiry(db):
+    enqueue_grid(db, tiny_grid(seeds="[0]"))
+    old = claim_run(db, "w1", lease_seconds=0.3)
+    assert claim_run(db, "w2", lease_seconds=30) is None
+    time.sleep(0.5)
+    new = claim_run(db, "w2", lease_seconds=30)
+    assert (new.run_id, new.attempt) == (old.run_id, 2)
+    run = _run(db, new.run_id)
+    assert (run.status, run.worker_id, run.attempts) == ("running", "w2", 2)
+    assert "lease of worker w1 expired" in run.error
+    # The first worker finds out at its next heartbeat, progress report or write.
+    for stale_call in (
+        lambda: heartbeat(db, old),
+        lambda: report_progress(db, old, 10, 100, 5.0),
+        lambda: complete_run(db, old, 1.0),
+        lambda: fail_run(db, old, "late", 1.0),
+        lambda: release_run(db, old, 1.0),
+    ):
+        with pytest.raises(LeaseLost):
+            stale_call()
+    assert _run(db, new.run_id).status == "running"
+
+
+def test_expired_lease_after_the_last_attempt_fails_the_run(db):
+    enqueue_grid(db, tiny_grid(seeds="[0]", max_attempts=2))
+    claim_run(db, "w1", lease_seconds=0.2)
+    time.sleep(0.3)
+    assert claim_run(db, "w2", lease_seconds=0.2).attempt == 2
+    time.sleep(0.3)
+    assert claim_run(db, "w3", lease_seconds=30) is None
+    run = _run(db, 1)
+    assert (run.status, run.attempts) == ("failed", 2)
+    assert run.error.startswith("attempt 2: lease of worker w2 expired")
+    assert run.finished_at is not None
+
+
+def test_failures_are_retried_up_to_the_limit_with_the_error_stored(db):
+    enqueue_grid(db, tiny_grid(seeds="[0]", max_attempts=3))
+    statuses = []
+    for attempt in (1, 2, 3):
+        lease = claim_run(db, f"w{attempt}")
+        assert lease.attempt == attempt
+        statuses.append(fail_run(db, lease, f"RuntimeError: boom {attempt}", 2.0))
+        assert _run(db, 1).error == f"attempt {attempt}: RuntimeError: boom {attempt}"
+    assert statuses == ["queued", "queued", "failed"]
+    assert claim_run(db, "w4") is None
+    run = _run(db, 1)
+    assert (run.status, run.attempts, run.wall_time_s) == ("failed", 3, 6.0)
+
+
+def test_permanent_failure_skips_the_retries(db):
+    enqueue_grid(db, tiny_grid(seeds="[0]", max_attempts=3))
+    assert fail_run(db, claim_run(db, "w"), "bad config", 0.0, permanent=True) == "failed"
+    assert claim_run(db, "w") is None
+
+
+def test_retry_failed_requeues_with_a_fresh_budget(db):
+    grid = tiny_grid(seeds="[0, 1]", max_attempts=1)
+    enqueue_grid(db, grid)
+    fail_run(db, claim_run(db, "w"), "boom", 0.0)
+    complete_run(db, claim_run(db, "w"), 1.0)
+    assert enqueue_grid(db, grid).requeued == 0
+    assert enqueue_grid(db, grid, retry_failed=True).requeued == 1
+    run = _run(db, 1)
+    assert (run.status, run.attempts, run.error) == ("queued", 0, None)
+    assert _run(db, 2).status == "done"  # finished runs are never redone
+
+
+def test_release_gives_the_run_back_without_using_an_attempt(db):
+    enqueue_grid(db, tiny_grid(seeds="[0]", max_attempts=1))
+    release_run(db, claim_run(db, "w1"), 3.0)
+    run = _run(db, 1)
+    assert (run.status, run.attempts, run.wall_time_s) == ("queued", 0, 3.0)
+    lease = claim_run(db, "w2")
+    assert lease.attempt == 1
+    report_progress(db, lease, 384, 1152, 1234.5)
+    complete_run(db, lease, 2.0)
+    run = _run(db, 1)
+    assert (run.status, run.env_steps_done, run.total_env_steps) == ("done", 384, 1152)
+    assert (run.steps_per_second, run.wall_time_s, run.error) == (1234.5, 5.0, None)
+    assert run.lease_expires_at is None
+
+
+def test_stored_errors_never_hold_the_database_password(db):
+    enqueue_grid(db, tiny_grid(seeds="[0]"))
+    lease = claim_run(db, "w")
+    real_url = db.engine.url.render_as_string(hide_password=False)
+    fail_run(db, lease, f"OperationalError: cannot reach {real_url}", 0.0)
+    assert _run(db, 1).error.endswith(f"cannot reach {db.url}")
+    assert db.engine.url.password is None or db.engine.url.password not in _run(db, 1).error
+
+
+def _claim_until_empty(target: str, worker: str, start, results) -> None:
+    """A worker process: claim and complete until nothing is left (no job runs)."""
+    database = open_database(target)
+    start.wait()
+    claimed = []
+    while (lease := claim_run(database, worker, lease_seconds=60)) is not None:
+        claimed.append(lease.run_id)
+        complete_run(database, lease, 0.0)
+    database.close()
+    results.put((worker, claimed))
+
+
+def test_four_processes_never_claim_one_run_twice(db, db_target):
+    runs = 240
+    enqueue_grid(db, tiny_grid(seeds=str(list(range(runs)))))
+    context = multiprocessing.get_context("spawn")
+    start, results = context.Event(), context.Queue()
+    workers = [
+        context.Process(target=_claim_until_empty, args=(db_target, f"p{i}", start, results))
+        for i in range(4)
+    ]
+    for process in workers:
+        process.start()
+    start.set()
+    claimed = dict(results.get(timeout=120) for _ in workers)
+    for process in workers:
+        process.join(timeout=30)
+        assert process.exitcode == 0
+    every = [run_id for ids in claimed.values() for run_id in ids]
+    assert len(every) == runs and sorted(every) == list(range(1, runs + 1))
+    with db.session(write=False) as session:
+        rows = session.execute(select(Run.status, Run.attempts, Run.worker_id)).all()
+    assert {(status, attempts) for status, attempts, _ in rows} == {("done", 1)}
+    # Each run's recorded worker is the one that claimed it.
+    owner = {run_id: worker for worker, ids in claimed.items() for run_id in ids}
+    with db.session(write=False) as session:
+        recorded = dict(session.execute(select(Run.id, Run.worker_id)).all())
+    assert recorded == owner

@@ -1,0 +1,166 @@
+"""Results database: migrations, SQLite settings, the database clock, URL redaction."""
+
+from __future__ import annotations
+
+import sqlite3
+import time
+
+import pytest
+from alembic.autogenerate import compare_metadata
+from alembic.runtime.migration import MigrationContext
+from sqlalchemy import inspect, text
+
+from tasrp.store.database import (
+    SQLITE_BUSY_TIMEOUT_MS,
+    DatabaseMissingError,
+    SchemaError,
+    create_database_engine,
+    database_url,
+    downgrade_schema,
+    head_revision,
+    open_database,
+    redact_text,
+    redact_url,
+    schema_revision,
+    upgrade_schema,
+)
+from tasrp.store.schema import Base
+
+TABLES = {"experiments", "experiment_runs", "runs", "curves", "evaluations", "artifacts"}
+
+
+def _tables(engine) -> set[str]:
+    return set(inspect(engine).get_table_names()) - {"alembic_version"}
+
+
+def test_first_revision_is_shipped_and_is_head():
+    assert head_revision() == "0001"
+
+
+def test_empty_database_is_upgraded_to_head_on_open(db):
+    assert schema_revision(db.engine) == head_revision()
+    assert _tables(db.engine) == TABLES
+
+
+def test_models_and_migrations_agree(db):
+    with db.engine.connect() as connection:
+        diffs = compare_metadata(MigrationContext.configure(connection), Base.metadata)
+    assert diffs == []
+
+
+def test_database_of_first_revision_keeps_its_rows_through_open(db_target):
+    engine = create_database_engine(database_url(db_target))
+    upgrade_schema(engine, "0001")
+    with engine.begin() as connection:
+        connection.execute(
+            text(
+                "INSERT INTO runs (config_hash, config_json, algorithm, scenario, noise, seed, "
+                "total_env_steps, created_at) VALUES ('h', '{}', 'mappo', 'mixed', 'clean', 4, "
+                "1152, 0)"
+            )
+        )
+    engine.dispose()
+    database = open_database(db_target)
+    with database.session(write=False) as session:
+        row = session.execute(text("SELECT seed, status, attempts, max_attempts FROM runs")).one()
+    database.close()
+    assert tuple(row) == (4, "queued", 0, 3)  # server defaults of the first revision
+
+
+def test_downgrade_to_base_then_upgrade_from_base(db):
+    downgrade_schema(db.engine, "base")
+    assert _tables(db.engine) == set() and schema_revision(db.engine) is None
+    upgrade_schema(db.engine, "head")
+    assert _tables(db.engine) == TABLES and schema_revision(db.engine) == head_revision()
+
+
+def test_unknown_revision_is_refused(db_target):
+    database = open_database(db_target)
+    with database.session() as session:
+        session.execute(text("UPDATE alembic_version SET version_num = 'fffffffff'"))
+    database.close()
+    with pytest.raises(SchemaError, match="newer version"):
+        open_database(db_target)
+
+
+def test_behind_schema_without_upgrade_is_refused(db_target):
+    engine = create_database_engine(database_url(db_target))
+    with pytest.raises(SchemaError, match="tasrp db upgrade"):
+        from tasrp.store.database import ensure_schema
+
+        ensure_schema(engine, upgrade=False)
+    engine.dispose()
+
+
+def test_sqlite_runs_in_wal_mode_with_a_busy_timeout(tmp_path):
+    database = open_database(tmp_path / "a.db")
+    with database.session(write=False) as session:
+        assert session.execute(text("PRAGMA journal_mode")).scalar() == "wal"
+        assert session.execute(text("PRAGMA busy_timeout")).scalar() == SQLITE_BUSY_TIMEOUT_MS
+        assert session.execute(text("PRAGMA foreign_keys")).scalar() == 1
+    database.close()
+    # WAL mode is a property of the file: a plain sqlite3 connection sees it too.
+    with sqlite3.connect(tmp_path / "a.db") as plain:
+        assert plain.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+
+
+def test_write_sessions_hold_the_write_lock_from_the_start(tmp_path):
+    database = open_database(tmp_path / "a.db")
+    other = sqlite3.connect(tmp_path / "a.db", timeout=0.05)
+    with database.session() as session:  # BEGIN IMMEDIATE, even though it only reads
+        session.execute(text("SELECT count(*) FROM runs"))
+        with pytest.raises(sqlite3.OperationalError, match="locked"):
+            other.execute("BEGIN IMMEDIATE")
+    with database.session(write=False) as session:  # deferred: readers do not block writers
+        session.execute(text("SELECT count(*) FROM runs"))
+        other.execute("BEGIN IMMEDIATE")
+        other.execute("ROLLBACK")
+    other.close()
+    database.close()
+
+
+def test_session_rolls_back_on_error(db):
+    with pytest.raises(RuntimeError), db.session() as session:
+        session.execute(
+            text(
+                "INSERT INTO experiments (name, spec_path, spec_yaml, created_at, updated_at) "
+                "VALUES ('e', 'p', 'y', 0, 0)"
+            )
+        )
+        raise RuntimeError("abort")
+    with db.session(write=False) as session:
+        assert session.execute(text("SELECT count(*) FROM experiments")).scalar() == 0
+
+
+def test_database_clock_is_the_servers_epoch_seconds(db):
+    before = time.time()
+    now = db.now()
+    after = time.time()
+    # The test host and the server agree within a second (same host here).
+    assert before - 1.0 <= now <= after + 1.0
+    later = db.now()
+    assert later >= now
+
+
+def test_missing_sqlite_file_is_not_created_when_it_must_exist(tmp_path):
+    with pytest.raises(DatabaseMissingError):
+        open_database(tmp_path / "none.db", must_exist=True)
+    assert not (tmp_path / "none.db").exists()
+
+
+def test_paths_become_absolute_sqlite_urls(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert database_url("tasrp.db") == f"sqlite:///{tmp_path / 'tasrp.db'}"
+    assert database_url("postgresql+psycopg://u@h/d") == "postgresql+psycopg://u@h/d"
+
+
+def test_passwords_are_redacted():
+    url = "postgresql+psycopg://tasrp:s3cr%40t@db.example:5432/results"
+    assert redact_url(url) == "postgresql+psycopg://tasrp:***@db.example:5432/results"
+    assert "s3cr" not in redact_url(url)
+    message = f"could not connect with {url} (password s3cr@t)"
+    assert redact_text(message, url) == (
+        "could not connect with postgresql+psycopg://tasrp:***@db.example:5432/results "
+        "(password ***)"
+    )
+    assert redact_text("nothing secret", "sqlite:///x.db") == "nothing secret"
