@@ -420,7 +420,8 @@ def test_figure3_axes_palette_and_missing_note(tmp_path):
         "TASRP (Ours) (n=2)": figures.PALETTE["tasrp"],
         "MAPPO (n=2)": figures.PALETTE["mappo"],
     }
-    assert "missing data: happo, hatrpo, macpo" in _texts(ax)
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert legend[2:] == ["HAPPO: missing data", "HATRPO: missing data", "MACPO: missing data"]
     assert set(built.missing) == {f"{a}:success_rate" for a in ("happo", "hatrpo", "macpo")}
     _check_png(figures.write_figure(built, tmp_path, dpi=DPI), built.figure)
 
@@ -466,6 +467,7 @@ def test_figure6_and_10_scatter(frames, tmp_path):
     legend_labels = {t.get_text() for legend in [b.get_legend(), *b.artists] for t in
                      legend.get_texts()}
     assert {"TASRP (Ours)", "MAPPO", "random", "blocking", "gate"} <= legend_labels
+    assert {"HAPPO: missing data", "HATRPO: missing data", "MACPO: missing data"} <= legend_labels
     ten = figures.build_figure10(evaluations)
     assert ten.figure.axes[0].get_xlabel() == "obstacle crash rate (fraction of episodes)"
     assert "r-nocost-0" in ten.run_ids and "r-mappo-0" not in ten.run_ids
@@ -487,7 +489,8 @@ def test_figure9_curves_and_collision_bars(frames, tmp_path):
         "scenario").mean()
     assert [p.get_height() for p in tasrp_bars] == pytest.approx(
         [expected[s] for s in SCENARIOS])
-    assert any(t.startswith("missing data: tasrp-no-teacher") for t in _texts(bars))
+    legend = [t.get_text() for t in bars.get_legend().get_texts()]
+    assert "w/o Goal Teacher: missing data" in legend
     # One colour per algorithm across figures: TASRP's curve here matches Figure 3.
     assert axes[0].get_lines()[0].get_color() == figures.PALETTE["tasrp"]
     _check_png(figures.write_figure(built, tmp_path, dpi=DPI), built.figure)

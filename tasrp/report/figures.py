@@ -115,19 +115,30 @@ def _algorithm_label(algorithm: str) -> str:
     return pv.ALGORITHM_LABELS.get(algorithm, algorithm)
 
 
-def annotate_missing(ax: Axes, missing: Sequence[str], everything_missing: bool) -> None:
-    """Name the absent series on the axes; a centred note when nothing could be drawn."""
-    if not missing:
-        return
-    text = f"{MISSING_NOTE}: {', '.join(missing)}"
-    if everything_missing:
-        ax.text(0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center",
-                fontsize=11, color="0.3", wrap=True)
-    else:
-        # Boxed so that it stays legible over data drawn beneath it.
-        ax.text(0.99, 0.01, text, transform=ax.transAxes, ha="right", va="bottom",
-                fontsize=7, color="0.3", zorder=10,
-                bbox={"facecolor": "white", "edgecolor": "0.7", "alpha": 0.9})
+def note_nothing_drawn(ax: Axes, missing: Sequence[str]) -> None:
+    """A centred 'missing data' note naming the absent series, for an axes left empty."""
+    ax.text(0.5, 0.5, f"{MISSING_NOTE}: {', '.join(missing)}", transform=ax.transAxes,
+            ha="center", va="center", fontsize=11, color="0.3", wrap=True)
+
+
+def missing_handles(algorithms: Sequence[str]) -> list[Line2D]:
+    """Legend entries 'LABEL: missing data' for absent series.
+
+    In the legend rather than as free text so that matplotlib places them clear of the
+    data, next to the series that are drawn.
+    """
+    return [
+        Line2D([], [], ls="none", marker="x", color=PALETTE.get(a, "0.4"),
+               label=f"{_algorithm_label(a)}: {MISSING_NOTE}")
+        for a in algorithms
+    ]
+
+
+def _legend_or_note(ax: Axes, drawn: list, missing: Sequence[str], **legend_kw) -> None:
+    if drawn:
+        ax.legend(handles=[*drawn, *missing_handles(missing)], fontsize=7, **legend_kw)
+    elif missing:
+        note_nothing_drawn(ax, missing)
 
 
 def curve_band(runs_curves: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
@@ -171,9 +182,7 @@ def _plot_curves(ax: Axes, curves: pd.DataFrame, metric: str, algorithms: Sequen
     ax.set_ylabel(METRIC_AXIS_LABELS.get(metric, metric))
     ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
     ax.grid(alpha=0.3)
-    if len(missing) < len(algorithms):
-        ax.legend(fontsize=7, loc="best")
-    annotate_missing(ax, missing, everything_missing=len(missing) == len(algorithms))
+    _legend_or_note(ax, ax.get_lines(), missing, loc="best")
     return missing
 
 
@@ -313,9 +322,7 @@ def _collision_bars(ax: Axes, evaluations: pd.DataFrame, algorithms: Sequence[st
     ax.set_xlabel("validation scenario")
     ax.set_ylabel("inter-UAV collisions per run (count over all rounds)")
     ax.set_title("(d) Validation inter-UAV collisions (clean)")
-    if len(missing) < len(algorithms):
-        ax.legend(fontsize=7)
-    annotate_missing(ax, missing, everything_missing=len(missing) == len(algorithms))
+    _legend_or_note(ax, ax.get_legend_handles_labels()[0], missing, loc="best")
     return missing
 
 
@@ -342,20 +349,20 @@ def _scatter_tradeoff(
     ax.set_xlim(-0.02, 1.02)
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
-    present = [a for a in algorithms if a not in missing]
-    if present:
-        colour_handles = [
-            Line2D([], [], ls="", marker="o", color=PALETTE[a], label=_algorithm_label(a))
-            for a in present
-        ]
+    colour_handles = [
+        Line2D([], [], ls="", marker="o", color=PALETTE[a], label=_algorithm_label(a))
+        for a in algorithms
+        if a not in missing
+    ]
+    _legend_or_note(ax, colour_handles, missing, loc="upper right")
+    if colour_handles:
+        ax.add_artist(ax.get_legend())  # keep it when the marker legend is added
         marker_handles = [
             Line2D([], [], ls="", marker=m, color="0.4", label=s)
             for s, m in SCENARIO_MARKERS.items()
         ]
-        ax.add_artist(ax.legend(handles=colour_handles, fontsize=7, loc="upper right"))
         ax.legend(handles=marker_handles, fontsize=7, loc="lower left", title="scenario",
                   title_fontsize=7)
-    annotate_missing(ax, missing, everything_missing=not present)
     return missing
 
 
@@ -438,7 +445,7 @@ def _empty_views_figure(name: str, caption: str, what: str) -> ReportFigure:
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(what)
-    annotate_missing(ax, [what], everything_missing=True)
+    note_nothing_drawn(ax, [what])
     return ReportFigure(name, caption, figure, (what,), ())
 
 
