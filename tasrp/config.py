@@ -156,7 +156,7 @@ class RunConfig:
                     raise ConfigError(
                         f"tasrp.{flag}",
                         getattr(self.tasrp, flag),
-                        f"{expected[flag]} for algorithm {self.algorithm!r} (flags follow the name)",
+                        f"{expected[flag]} for {self.algorithm!r} (flags follow the name)",
                     )
 
     @property
@@ -337,5 +337,7 @@ def validate_ranges(config: RunConfig) -> None:
     unknown = [s for s in config.eval.scenarios if s not in VALIDATION_SCENARIOS]
     if unknown or len(set(config.eval.scenarios)) != len(config.eval.scenarios):
         raise ConfigError(
-            "eval.scenarios", list(config.eval.scenarios), f"distinct values of {list(VALIDATION_SCENARIOS)}"
+            "eval.scenarios",
+            list(config.eval.scenarios),
+            f"distinct values of {list(VALIDATION_SCENARIOS)}",
         )

@@ -59,7 +59,7 @@ class EnvParams:
     blocking_max_lateral: float = 0.15
     p_two_blockers: float = 0.5
     gate_gap_range: tuple[float, float] = (0.45, 0.70)
-    gate_fraction_range: tuple[float, float] = (0.2, 0.8)
+    gate_fraction_range: tuple[float, float] = (0.1, 0.9)
 
     # Starts.
     uav_start_xy_range: tuple[float, float] = (-1.5, -0.5)

@@ -1,0 +1,127 @@
+"""Per-agent task reward, safety cost and termination flags (section 3.4, SPEC §3).
+
+The paper gives no reward formula; this one is the project's documented choice
+(docs/environment.md), identical for every algorithm:
+
+    r_i = k_prog (D_i,t - D_i,t+1)                 progress towards the target [m]
+        + k_prox exp(-D_i,t+1 / l_prox)            proximity
+        + k_cap 1(D_i,t+1 <= r_c)                  capture bonus while within r_c (Eq. 10)
+        - k_crash 1(failure)                       crash penalty, to both UAVs
+        - k_rate |omega_i|^2 - k_thrust (u_T - u_hover)^2
+
+The cost is 1 on a failure step plus a shaped term in [0, 1): the largest of the
+obstacle-surface, boundary-margin and teammate-distance intrusions, each linear from 0 at
+its threshold to 1 at contact. TASRP adds Eq. 38's blocking-improvement reward itself.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax.numpy as jnp
+from jax import Array
+
+from tasrp.env.geometry import boundary_margin, obstacle_surface_distance
+from tasrp.env.params import EnvParams
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    progress: float = 5.0
+    proximity: float = 0.02
+    proximity_length: float = 0.5
+    capture: float = 0.2
+    crash: float = 5.0
+    body_rate: float = 2e-4
+    thrust: float = 0.01
+    # Cost shaping thresholds (SPEC §3).
+    cost_obstacle_distance: float = 0.3
+    cost_boundary_margin: float = 0.2
+
+
+class StepEvents(NamedTuple):
+    """Per-step booleans (section 3.4)."""
+
+    crash_obstacle: Array  # [] any UAV inside an active cylinder
+    crash_boundary: Array  # [] any UAV left the arena
+    collision_uav: Array  # [] |p1 - p2| < d_col
+    captured: Array  # [] any UAV within r_c of the target
+    uav_captured: Array  # [2]
+    uav_crash_obstacle: Array  # [2]
+    uav_crash_boundary: Array  # [2]
+
+    @property
+    def failure(self) -> Array:
+        return self.crash_obstacle | self.crash_boundary | self.collision_uav
+
+
+def obstacle_distances(uav_pos: Array, obstacles: Array, params: EnvParams) -> tuple[Array, Array]:
+    """uav_pos [2, 3], obstacles [M, 5] -> surface distances [2, M] and height overlap [2, M]."""
+    rel = obstacles[None, :, :2] - uav_pos[:, None, :2]
+    surface = obstacle_surface_distance(rel, obstacles[None, :, 2], params.uav_radius)
+    overlap = (uav_pos[:, None, 2] <= obstacles[None, :, 3]) & (obstacles[None, :, 4] > 0)
+    return surface, overlap
+
+
+def step_events(
+    uav_pos: Array, target_pos: Array, obstacles: Array, params: EnvParams
+) -> StepEvents:
+    """Crash, collision and capture flags for positions after a step."""
+    surface, overlap = obstacle_distances(uav_pos, obstacles, params)
+    uav_obstacle = ((surface < 0) & overlap).any(-1)
+    radial = jnp.linalg.norm(uav_pos[:, :2], axis=-1)
+    uav_boundary = (
+        (radial > params.arena_radius)
+        | (uav_pos[:, 2] < params.z_min)
+        | (uav_pos[:, 2] > params.z_max)
+    )
+    collision = jnp.linalg.norm(uav_pos[0] - uav_pos[1]) < params.teammate_collision_distance
+    uav_captured = jnp.linalg.norm(uav_pos - target_pos[None], axis=-1) <= params.capture_radius
+    return StepEvents(
+        crash_obstacle=uav_obstacle.any(),
+        crash_boundary=uav_boundary.any(),
+        collision_uav=collision,
+        captured=uav_captured.any(),
+        uav_captured=uav_captured,
+        uav_crash_obstacle=uav_obstacle,
+        uav_crash_boundary=uav_boundary,
+    )
+
+
+def safety_cost(
+    uav_pos: Array, obstacles: Array, failure: Array, params: EnvParams, weights: RewardWeights
+) -> Array:
+    """Per-agent cost [2]: 1(failure) + the largest shaped intrusion in [0, 1)."""
+    surface, overlap = obstacle_distances(uav_pos, obstacles, params)
+    near_obstacle = jnp.where(overlap, surface, jnp.inf).min(-1)
+    obstacle_term = 1.0 - near_obstacle / weights.cost_obstacle_distance
+    margin = boundary_margin(uav_pos, params.arena_radius, params.z_min, params.z_max)
+    boundary_term = 1.0 - margin / weights.cost_boundary_margin
+    teammate = jnp.linalg.norm(uav_pos[0] - uav_pos[1])
+    teammate_term = jnp.full(2, 1.0 - teammate / params.teammate_safe_distance)
+    shaped = jnp.clip(
+        jnp.maximum(jnp.maximum(obstacle_term, boundary_term), teammate_term), 0.0, 0.999
+    )
+    return failure.astype(jnp.float32) + shaped
+
+
+def task_reward(
+    dist_before: Array,
+    dist_after: Array,
+    captured: Array,
+    failure: Array,
+    angvel: Array,
+    thrust_command: Array,
+    params: EnvParams,
+    weights: RewardWeights,
+) -> Array:
+    """Per-agent reward [2]. dist_* [2] target distances (m), captured [2], failure [],
+    angvel [2, 3] body rates (rad/s), thrust_command [2] clipped u_T."""
+    progress = weights.progress * (dist_before - dist_after)
+    proximity = weights.proximity * jnp.exp(-dist_after / weights.proximity_length)
+    capture = weights.capture * captured.astype(jnp.float32)
+    crash = weights.crash * failure.astype(jnp.float32)
+    rates = weights.body_rate * jnp.sum(angvel**2, axis=-1)
+    thrust = weights.thrust * (thrust_command - params.hover_command) ** 2
+    return progress + proximity + capture - crash - rates - thrust
