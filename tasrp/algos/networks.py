@@ -1,0 +1,95 @@
+"""Flax networks shared by every algorithm: MLP torso [256, 256] ELU, Gaussian actor, critic.
+
+Initialisation follows common PPO practice: orthogonal weights with gain sqrt(2) in hidden
+layers, 0.01 on policy outputs (the initial mean is near zero and heads start almost silent),
+1.0 on value outputs; zero biases.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+Array = jax.Array
+
+HIDDEN_GAIN = math.sqrt(2.0)
+POLICY_GAIN = 0.01
+VALUE_GAIN = 1.0
+
+
+def dense(features: int, gain: float, name: str | None = None) -> nn.Dense:
+    """Dense layer with orthogonal(gain) kernel and zero bias."""
+    return nn.Dense(
+        features,
+        kernel_init=nn.initializers.orthogonal(gain),
+        bias_init=nn.initializers.zeros,
+        name=name,
+    )
+
+
+class MLP(nn.Module):
+    """Hidden layers with ELU activations: `[..., in] -> [..., hidden_sizes[-1]]`."""
+
+    hidden_sizes: Sequence[int]
+
+    @nn.compact
+    def __call__(self, x: Array) -> Array:
+        for width in self.hidden_sizes:
+            x = nn.elu(dense(width, HIDDEN_GAIN)(x))
+        return x
+
+
+class LogStd(nn.Module):
+    """State-independent learnable log-std `[action_size]` (Eq. 18)."""
+
+    action_size: int
+    init_log_std: float
+
+    @nn.compact
+    def __call__(self) -> Array:
+        return self.param(
+            "log_std", nn.initializers.constant(self.init_log_std), (self.action_size,)
+        )
+
+
+class GaussianActor(nn.Module):
+    """Monolithic actor: `obs [..., O] -> (mean [..., act], log_std [act])`."""
+
+    hidden_sizes: Sequence[int]
+    action_size: int
+    init_log_std: float
+
+    @nn.compact
+    def __call__(self, obs: Array) -> tuple[Array, Array]:
+        features = MLP(self.hidden_sizes, name="encoder")(obs)
+        mean = dense(self.action_size, POLICY_GAIN, name="mean")(features)
+        log_std = LogStd(self.action_size, self.init_log_std, name="log_std")()
+        return mean, log_std
+
+
+class ValueCritic(nn.Module):
+    """Centralised critic: `[..., critic_input] -> [...]` (a scalar per input row)."""
+
+    hidden_sizes: Sequence[int]
+
+    @nn.compact
+    def __call__(self, x: Array) -> Array:
+        features = MLP(self.hidden_sizes, name="torso")(x)
+        return dense(1, VALUE_GAIN, name="value")(features)[..., 0]
+
+
+def critic_inputs(global_state: Array, num_agents: int) -> Array:
+    """Global state plus each agent's one-hot id (CTDE critics, SPEC §4).
+
+    global_state `[..., G]` (already normalised) -> `[..., A, G + A]`.
+    """
+    ids = jnp.eye(num_agents, dtype=global_state.dtype)
+    tiled = jnp.broadcast_to(
+        global_state[..., None, :], (*global_state.shape[:-1], num_agents, global_state.shape[-1])
+    )
+    ids = jnp.broadcast_to(ids, (*global_state.shape[:-1], num_agents, num_agents))
+    return jnp.concatenate([tiled, ids], axis=-1)

@@ -1,0 +1,43 @@
+"""Algorithm name -> builder `(RunConfig) -> Algorithm`.
+
+Names are those of `tasrp.config.ALGORITHM_NAMES`; a builder reads everything it needs from the
+frozen RunConfig (Table 5 defaults), and the TASRP ablations differ only in config.tasrp's
+flags, which `RunConfig` forces to follow the name.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from tasrp.algos.base import Algorithm
+from tasrp.algos.mappo import build_mappo
+from tasrp.algos.tasrp import build_tasrp
+from tasrp.config import ABLATION_FLAGS, ALGORITHM_NAMES, RunConfig
+
+Builder = Callable[[RunConfig], Algorithm]
+
+ALGORITHMS: dict[str, Builder] = {
+    "mappo": build_mappo,
+    **{name: build_tasrp for name in ABLATION_FLAGS},
+}
+
+
+def register(name: str, builder: Builder) -> None:
+    """Add an algorithm (its name must be one of ALGORITHM_NAMES, not yet registered)."""
+    if name not in ALGORITHM_NAMES:
+        raise KeyError(f"{name!r} is not an algorithm name; expected one of {ALGORITHM_NAMES}")
+    if name in ALGORITHMS:
+        raise KeyError(f"{name!r} is already registered")
+    ALGORITHMS[name] = builder
+
+
+def build_algorithm(config: RunConfig) -> Algorithm:
+    """The Algorithm for config.algorithm; KeyError naming the registered ones if missing."""
+    try:
+        builder = ALGORITHMS[config.algorithm]
+    except KeyError:
+        raise KeyError(
+            f"algorithm {config.algorithm!r} has no implementation yet; "
+            f"registered: {sorted(ALGORITHMS)}"
+        ) from None
+    return builder(config)

@@ -1,0 +1,231 @@
+"""TASRP (sections 4.2-4.5): safety-residual actor with risk-adaptive fusion, blocking-obstacle
+teacher, reward and cost critics, Lagrangian objective, blocking-improvement reward.
+
+The ablations of Table 10 are the flags of `TasrpConfig` (SPEC §4):
+
+* use_residual  False: one head outputs the full action mean (no residual, gate or teacher);
+* use_explicit_risk  False: alpha = alpha_max * gate (Eq. 24 with r = 1);
+* use_teacher  False: no L_aux (Eq. 29);
+* use_cost  False: no cost critic, no lambda_c term, lambda_c stays 0.
+
+Every variant keeps the blocking-improvement reward of Eq. 38.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from functools import partial
+from typing import Any, NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from tasrp.algos import observation_geometry as obs_geo
+from tasrp.algos.base import Algorithm, Batch, LearnerState, PolicyFn, PolicyOutput
+from tasrp.algos.critics import Critics, make_optimizer
+from tasrp.algos.lagrange import lagrange_update
+from tasrp.algos.losses import entropy_bonus
+from tasrp.algos.networks import MLP, POLICY_GAIN, LogStd, dense
+from tasrp.algos.ppo import ppo_update, surrogate_terms
+from tasrp.config import RunConfig, TasrpConfig, TrainConfig
+from tasrp.env import geometry
+from tasrp.env.params import EnvParams
+
+Array = jax.Array
+ACTION_SIZE = 4
+RESIDUAL_SIZE = 2  # roll, pitch
+
+
+class TasrpHeads(NamedTuple):
+    """Actor outputs for `[..., O]` observations.
+
+    tracking [..., 4] mu_trk; residual [..., 2] delta_raw = tanh(f_safe) * delta_max (Eq. 19);
+    gate [...] alpha_bar = sigmoid(f_alpha) (section 4.3); log_std [4]. Without the residual
+    branch, residual and gate are zeros and no parameters exist for them.
+    """
+
+    tracking: Array
+    residual: Array
+    gate: Array
+    log_std: Array
+
+
+class TasrpActor(nn.Module):
+    """Shared encoder phi with tracking, safety-residual and gate heads (section 4.2)."""
+
+    hidden_sizes: Sequence[int]
+    init_log_std: float
+    residual_max: float
+    use_residual: bool = True
+
+    @nn.compact
+    def __call__(self, obs: Array) -> TasrpHeads:
+        features = MLP(self.hidden_sizes, name="encoder")(obs)
+        tracking = dense(ACTION_SIZE, POLICY_GAIN, name="tracking")(features)
+        log_std = LogStd(ACTION_SIZE, self.init_log_std, name="log_std")()
+        if not self.use_residual:
+            zeros = jnp.zeros_like(tracking[..., 0])
+            return TasrpHeads(tracking, jnp.stack([zeros, zeros], -1), zeros, log_std)
+        safety = dense(RESIDUAL_SIZE, POLICY_GAIN, name="safety")(features)
+        gate_logit = dense(1, POLICY_GAIN, name="gate")(features)[..., 0]
+        residual = jnp.tanh(safety) * self.residual_max
+        return TasrpHeads(tracking, residual, nn.sigmoid(gate_logit), log_std)
+
+
+def fused_mean(
+    tracking: Array, residual: Array, gate: Array, risk: Array, alpha_max: float
+) -> tuple[Array, Array]:
+    """mu = mu_trk + M(alpha * delta_raw), alpha = alpha_max * gate * r (Eqs. 22, 24, 25).
+
+    tracking [..., 4], residual [..., 2], gate [...], risk [...]. Returns (mu [..., 4], alpha).
+    """
+    alpha = geometry.fusion_weight(gate, risk, alpha_max)
+    return tracking + geometry.embed_roll_pitch(alpha[..., None] * residual), alpha
+
+
+def auxiliary_loss(residual: Array, teacher: Array, weight: float) -> Array:
+    """L_aux = lambda_aux E[|delta_raw - delta_tea|^2] (Eq. 29); residual, teacher [..., 2]."""
+    return weight * jnp.mean(jnp.sum(jnp.square(residual - teacher), axis=-1))
+
+
+def tasrp_metric_names(cfg: TasrpConfig) -> tuple[str, ...]:
+    """The update's metric keys for one flag set."""
+    names = ["actor_loss", "reward_surrogate", "entropy", "kl", "clip_fraction", "value_loss"]
+    if cfg.use_cost:
+        names += ["cost_surrogate", "cost_value_loss", "mean_cost_return"]
+    if cfg.use_teacher:
+        names += ["aux_loss", "teacher_norm"]
+    if cfg.use_residual:
+        names += ["mean_gate", "mean_alpha", "residual_norm"]
+        if cfg.use_explicit_risk:
+            names += ["mean_risk"]
+    return (*names, "actor_grad_norm", "critic_grad_norm")
+
+
+def tasrp_policy(
+    actor: TasrpActor,
+    cfg: TasrpConfig,
+    env: EnvParams,
+    actor_params: Any,
+    obs_norm: Array,
+    obs_raw: Array,
+) -> PolicyOutput:
+    """The fused Gaussian of Eqs. 18-25 for `[..., A, O]` observations.
+
+    Risk (Eq. 23) comes from the raw observation; without explicit risk r = 1; without the
+    residual branch the mean is mu_trk. extras (with the residual branch): residual
+    [..., A, 2], gate, risk, alpha [..., A].
+    """
+    heads = actor.apply(actor_params, obs_norm)
+    log_std = jnp.broadcast_to(heads.log_std, heads.tracking.shape)
+    if not cfg.use_residual:
+        return PolicyOutput(heads.tracking, log_std, {})
+    if cfg.use_explicit_risk:
+        risk = obs_geo.explicit_risk(obs_raw, env, cfg)
+    else:
+        risk = jnp.ones_like(heads.gate)
+    mean, alpha = fused_mean(heads.tracking, heads.residual, heads.gate, risk, cfg.alpha_max)
+    extras = {"residual": heads.residual, "gate": heads.gate, "risk": risk, "alpha": alpha}
+    return PolicyOutput(mean, log_std, extras)
+
+
+def tasrp_actor_loss(
+    policy: PolicyFn,
+    cfg: TasrpConfig,
+    train: TrainConfig,
+    env: EnvParams,
+    actor_params: Any,
+    minibatch: Batch,
+    lagrange: Array,
+) -> tuple[Array, dict[str, Array]]:
+    """L = L_ppo^r + lambda_c L_ppo^c + L_aux - L_ent (Eq. 36) on a minibatch `[N, A, ...]`.
+
+    The cost term exists with use_cost, L_aux with use_teacher (the teacher of Eqs. 26-28 is
+    computed from the raw observations); returns (loss, metrics).
+    """
+    output = policy(actor_params, minibatch.obs_norm, minibatch.obs)
+    terms = surrogate_terms(output, minibatch, train.clip_eps)
+    loss = terms.reward_loss - entropy_bonus(terms.entropy, train.entropy_coef)
+    metrics = {
+        "reward_surrogate": terms.reward_loss,
+        "entropy": terms.entropy,
+        "kl": terms.kl,
+        "clip_fraction": terms.clip_fraction,
+    }
+    if cfg.use_cost:
+        loss = loss + lagrange * terms.cost_loss
+        metrics["cost_surrogate"] = terms.cost_loss
+    if cfg.use_teacher:
+        teacher = obs_geo.teacher_residual(minibatch.obs, env, cfg)
+        aux = auxiliary_loss(output.extras["residual"], teacher, cfg.aux_weight)
+        loss = loss + aux
+        metrics["aux_loss"] = aux
+        metrics["teacher_norm"] = jnp.mean(jnp.linalg.norm(teacher, axis=-1))
+    if cfg.use_residual:
+        metrics["mean_gate"] = jnp.mean(output.extras["gate"])
+        metrics["mean_alpha"] = jnp.mean(output.extras["alpha"])
+        metrics["residual_norm"] = jnp.mean(jnp.linalg.norm(output.extras["residual"], axis=-1))
+        if cfg.use_explicit_risk:
+            metrics["mean_risk"] = jnp.mean(output.extras["risk"])
+    metrics["actor_loss"] = loss
+    return loss, metrics
+
+
+def build_tasrp(config: RunConfig) -> Algorithm:
+    """TASRP or one of its ablations, as selected by config.tasrp's flags."""
+    train, cfg, env = config.train, config.tasrp, config.env
+    actor = TasrpActor(
+        tuple(train.hidden_sizes), train.init_log_std, cfg.residual_max, cfg.use_residual
+    )
+    critics = Critics(tuple(train.hidden_sizes), uses_cost=cfg.use_cost)
+    actor_tx, critic_tx = make_optimizer(train), make_optimizer(train)
+    policy = partial(tasrp_policy, actor, cfg, env)
+    actor_loss = partial(tasrp_actor_loss, policy, cfg, train, env)
+
+    def init(key: Array, obs_size: int, critic_input_size: int) -> LearnerState:
+        actor_key, critic_key = jax.random.split(key)
+        actor_params = actor.init(actor_key, jnp.zeros((1, obs_size), jnp.float32))
+        critic_params = critics.init(critic_key, critic_input_size)
+        start = cfg.lagrange_init if cfg.use_cost else 0.0
+        return LearnerState(
+            actor_params=actor_params,
+            critic_params=critic_params,
+            actor_opt_state=actor_tx.init(actor_params),
+            critic_opt_state=critic_tx.init(critic_params),
+            lagrange=jnp.asarray(start, jnp.float32),
+        )
+
+    def update(learner: LearnerState, batch: Batch, key: Array):
+        learner, metrics = ppo_update(
+            learner,
+            batch,
+            key,
+            train=train,
+            critics=critics,
+            actor_loss=actor_loss,
+            actor_tx=actor_tx,
+            critic_tx=critic_tx,
+        )
+        if cfg.use_cost:
+            mean_cost = jnp.mean(batch.cost_return)
+            lagrange = lagrange_update(
+                learner.lagrange, mean_cost, cfg.cost_budget, cfg.lagrange_lr, cfg.lagrange_max
+            )
+            learner = learner.replace(lagrange=lagrange)
+            metrics = {**metrics, "mean_cost_return": mean_cost}
+        return learner, metrics
+
+    def reward_bonus(obs: Array, next_obs: Array) -> Array:
+        return obs_geo.blocking_reward(obs, next_obs, env, cfg)
+
+    return Algorithm(
+        name=config.algorithm,
+        uses_cost=cfg.use_cost,
+        init=init,
+        policy=policy,
+        values=critics.values,
+        update=update,
+        metric_names=tasrp_metric_names(cfg),
+        reward_bonus=reward_bonus,
+    )
