@@ -1,0 +1,34 @@
+"""`tasrp env ...`: look at the environment."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+env_app = typer.Typer(help="Inspect the pursuit environment.", no_args_is_help=True)
+
+
+@env_app.command("show")
+def show_command(
+    scenario: str = typer.Option("gate", help="mixed, random, blocking or gate."),
+    seed: int = typer.Option(0, help="Key of the episode to draw."),
+    steps: int = typer.Option(250, min=1, max=1000, help="Actions in the 3-D rollout."),
+    out: Path = typer.Option(Path("reports/env"), help="Folder for the PNG and PDF files."),
+) -> None:
+    """Draw one layout from above and a short 3-D rollout (UAVs, target, cylinders, arena).
+
+    Example:
+
+        tasrp env show --scenario gate --seed 3 --out reports/env
+    """
+    from tasrp.env.params import SCENARIOS
+
+    if scenario not in SCENARIOS:
+        typer.echo(f"--scenario: {scenario!r} is not one of {list(SCENARIOS)}", err=True)
+        raise typer.Exit(2)
+    from tasrp.env.render import show
+
+    written = show(scenario, seed, out, steps)
+    for name, path in written.items():
+        typer.echo(f"{name}: {path}")
