@@ -116,7 +116,7 @@ def step_tally(done: Array, info: dict[str, Array]) -> EpisodeTally:
 
 
 def collect_rollout(
-    env: Any,
+    batched_env: Any,
     algorithm: Algorithm,
     actor_params: Any,
     obs_stats: RunningStats,
@@ -124,9 +124,13 @@ def collect_rollout(
     key: Array,
     length: int,
 ) -> tuple[Any, Transition, EpisodeTally]:
-    """Run `length` steps on the batched `env_state` ([B] envs); returns the final env state,
-    the `[T, B, ...]` transitions and the tally of episodes that ended during the rollout."""
-    step_env = jax.vmap(env.step)
+    """Run `length` steps on `env_state` ([B] envs).
+
+    `batched_env.step(State [B], action [B, A, act]) -> State [B]` auto-resets done envs
+    (`tasrp.env.batched.BatchedPursuitEnv`). Returns the final env state, the `[T, B, ...]`
+    transitions and the tally of episodes that ended during the rollout.
+    """
+    step_env = batched_env.step
 
     def one_step(carry, step_key):
         state, tally = carry

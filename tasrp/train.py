@@ -1,0 +1,385 @@
+"""The training core: `make_train(config) -> train(key)` and the chunked `Trainer`.
+
+Everything inside an iteration is pure JAX (rollout under `lax.scan`, GAE, minibatch epochs,
+statistics, curve window); a chunk of N iterations is one jitted `lax.scan`, and the only host
+work happens between chunks: metrics come back as arrays, the divergence check reads their
+finite flags, and the caller may checkpoint, report or stop. Several seeds of one configuration
+run as one vmapped program (`init_seeds` / `run_chunk_seeds`), results kept per seed.
+
+    trainer = Trainer(config)
+    state = trainer.init(seed_key(config.seed))
+    state, metrics = trainer.run_chunk(state, 50)      # raises TrainingDivergedError on NaN/Inf
+    save_checkpoint("run.ckpt", state)
+    state = load_checkpoint("run.ckpt", trainer.state_template())
+    mean_action = trainer.policy_apply(trainer.policy_params(state), obs)   # [..., 2, 4]
+
+See docs/training.md for the design.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from tasrp.algos import build_algorithm
+from tasrp.algos.base import Algorithm, LearnerState
+from tasrp.algos.rollout import (
+    Normalizers,
+    build_batch,
+    collect_rollout,
+    init_normalizers,
+    update_observation_stats,
+)
+from tasrp.algos.running_stats import RunningStats, normalize
+from tasrp.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from tasrp.config import RunConfig
+from tasrp.training_curves import CurveWindow, advance_window, curve_rows, init_window
+
+Array = jax.Array
+
+__all__ = [
+    "CheckpointError",
+    "PolicyParams",
+    "TrainState",
+    "Trainer",
+    "TrainingDivergedError",
+    "curve_rows",
+    "load_checkpoint",
+    "make_policy_apply",
+    "make_train",
+    "save_checkpoint",
+    "seed_key",
+]
+
+
+@struct.dataclass
+class TrainState:
+    """The whole training state as one pytree (checkpointed as is).
+
+    learner: parameters, optimiser states, lambda_c; normalizers: running statistics;
+    env_state: the batched Brax state of the B environments (mid-episode, so a resumed run
+    continues exactly); key: the loop's PRNG key; iteration: completed iterations (int32);
+    window: the training-curve accumulators.
+    """
+
+    learner: LearnerState
+    normalizers: Normalizers
+    env_state: Any
+    key: Array
+    iteration: Array
+    window: CurveWindow
+
+
+class PolicyParams(NamedTuple):
+    """What evaluation needs: the actor's parameters and the observation statistics."""
+
+    actor_params: Any
+    obs_stats: RunningStats
+
+
+class TrainingDivergedError(RuntimeError):
+    """A loss, parameter or statistic became NaN or Inf; nothing of that chunk is kept."""
+
+    def __init__(
+        self, iteration: int, env_step: int, quantities: list[str], seed_index: int | None
+    ) -> None:
+        self.iteration, self.env_step = iteration, env_step
+        self.quantities, self.seed_index = quantities, seed_index
+        where = "" if seed_index is None else f" (seed index {seed_index})"
+        super().__init__(
+            f"training diverged at iteration {iteration}, env step {env_step:,}{where}: "
+            f"non-finite {', '.join(quantities)}"
+        )
+
+
+def seed_key(seed: int) -> Array:
+    """The root PRNG key of a run (raw uint32[2], checkpoint friendly)."""
+    return jax.random.PRNGKey(seed)
+
+
+def make_env_for(config: RunConfig) -> Any:
+    """The pursuit environment of config.env (imported lazily: MJX is heavy)."""
+    from tasrp.env import PursuitEnv
+
+    return PursuitEnv(config.env)
+
+
+def batch_env(env: Any, num_envs: int) -> Any:
+    """`num_envs` copies of `env` whose auto-reset draws layouts only for done envs."""
+    from tasrp.env.batched import BatchedPursuitEnv
+
+    return BatchedPursuitEnv(env, num_envs)
+
+
+def _strong_types(tree: Any) -> Any:
+    """Drop weak types (e.g. a Python-float `done` from reset), so that the state after an
+    iteration has exactly the initial avals and a chunk compiles once."""
+    def strong(x: Any) -> Any:
+        if getattr(x, "weak_type", False):
+            return jnp.asarray(x, dtype=x.dtype)
+        return x
+
+    return jax.tree_util.tree_map(strong, tree)
+
+
+def _all_finite(tree: Any) -> Array:
+    leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)]
+    return jnp.all(jnp.stack(leaves)) if leaves else jnp.asarray(True)
+
+
+class TrainingProgram:
+    """Pure functions of one configuration: init(key) and run(state, n); no host effects.
+
+    `env` is a single `PursuitEnv` (default: built from config.env); it is batched over
+    config.train.num_envs with `BatchedPursuitEnv`.
+    """
+
+    def __init__(self, config: RunConfig, env: Any = None) -> None:
+        self.config = config
+        self.env = env if env is not None else make_env_for(config)
+        self.batched_env = batch_env(self.env, config.train.num_envs)
+        self.algorithm: Algorithm = build_algorithm(config)
+        self.num_agents = self.env.num_agents
+        train = config.train
+        self.steps_per_iteration = train.steps_per_iteration
+        if train.curve_every_env_steps + self.steps_per_iteration >= 2**31:
+            raise ValueError("train.curve_every_env_steps too large for the int32 curve window")
+
+    def init(self, key: Array) -> TrainState:
+        learner_key, env_key, loop_key = jax.random.split(key, 3)
+        obs_size, global_size = self.env.observation_size, self.env.global_state_size
+        learner = self.algorithm.init(learner_key, obs_size, global_size + self.num_agents)
+        return TrainState(
+            learner=learner,
+            normalizers=init_normalizers(obs_size, global_size),
+            env_state=_strong_types(self.batched_env.reset(env_key)),
+            key=loop_key,
+            iteration=jnp.zeros((), jnp.int32),
+            window=init_window(self.algorithm.metric_names),
+        )
+
+    def iteration(self, state: TrainState) -> tuple[TrainState, dict[str, Any]]:
+        """One rollout-update cycle (Algorithm 1, lines 6-35)."""
+        train, algorithm = self.config.train, self.algorithm
+        key, rollout_key, update_key = jax.random.split(state.key, 3)
+        env_state, transitions, tally = collect_rollout(
+            self.batched_env,
+            algorithm,
+            state.learner.actor_params,
+            state.normalizers.obs,
+            state.env_state,
+            rollout_key,
+            train.rollout_length,
+        )
+        batch, normalizers = build_batch(
+            algorithm, state.learner.critic_params, state.normalizers, transitions, train
+        )
+        learner, learner_metrics = algorithm.update(state.learner, batch, update_key)
+        if set(learner_metrics) != set(algorithm.metric_names):
+            raise ValueError(
+                f"{algorithm.name}: update returned {sorted(learner_metrics)}, "
+                f"declared {sorted(algorithm.metric_names)}"
+            )
+        normalizers = update_observation_stats(normalizers, transitions, train)
+        window, point, emit = advance_window(
+            state.window,
+            tally,
+            learner_metrics,
+            learner.lagrange,
+            self.steps_per_iteration,
+            train.curve_every_env_steps,
+        )
+        finite = {name: jnp.all(jnp.isfinite(v)) for name, v in learner_metrics.items()}
+        finite.update(
+            actor_params=_all_finite(learner.actor_params),
+            critic_params=_all_finite(learner.critic_params),
+            lambda_c=jnp.isfinite(learner.lagrange),
+            normalizers=_all_finite(normalizers),
+        )
+        metrics = {
+            "iteration": state.iteration,
+            "learner": learner_metrics,
+            "lambda_c": learner.lagrange,
+            "rollout_reward": jnp.mean(transitions.reward),
+            "rollout_cost": jnp.mean(transitions.cost),
+            "episodes": tally._asdict(),
+            "curve": point,
+            "curve_emit": emit,
+            "finite": finite,
+        }
+        next_state = TrainState(
+            learner=learner,
+            normalizers=normalizers,
+            env_state=env_state,
+            key=key,
+            iteration=state.iteration + 1,
+            window=window,
+        )
+        return next_state, metrics
+
+    def run(self, state: TrainState, num_iterations: int) -> tuple[TrainState, dict[str, Any]]:
+        """`num_iterations` iterations under one `lax.scan`; metrics stacked `[n, ...]`."""
+        return jax.lax.scan(
+            lambda carry, _: self.iteration(carry), state, None, length=num_iterations
+        )
+
+
+def make_train(config: RunConfig, env: Any = None) -> Callable[[Array], tuple[TrainState, Any]]:
+    """`train(key) -> (final TrainState, per-iteration metrics)` for the whole budget.
+
+    Pure and jittable (`jax.jit(make_train(config))(key)`, or vmapped over keys); it runs
+    config.train.num_iterations iterations and touches neither files nor the database.
+    """
+    program = TrainingProgram(config, env)
+    num_iterations = config.train.num_iterations
+
+    def train(key: Array) -> tuple[TrainState, Any]:
+        return program.run(program.init(key), num_iterations)
+
+    return train
+
+
+def make_policy_apply(config: RunConfig) -> Callable[[PolicyParams, Array], Array]:
+    """Deterministic evaluation policy: (PolicyParams, obs [..., A, O]) -> mean action
+    [..., A, act] (unclipped; the environment clips)."""
+    algorithm = build_algorithm(config)
+
+    def policy_apply(params: PolicyParams, obs: Array) -> Array:
+        return algorithm.policy(params.actor_params, normalize(params.obs_stats, obs), obs).mean
+
+    return policy_apply
+
+
+def _first_divergence(
+    metrics: dict[str, Any], steps_per_iteration: int, per_seed: bool
+) -> TrainingDivergedError | None:
+    names = sorted(metrics["finite"])
+    flags = np.stack([np.asarray(metrics["finite"][name]) for name in names], axis=-1)
+    iterations = np.asarray(metrics["iteration"])
+    if not per_seed:
+        flags, iterations = flags[None], iterations[None]
+    bad = ~flags.all(axis=-1)  # [S, n]
+    if not bad.any():
+        return None
+    first_step = int(np.argmax(bad.any(axis=0)))
+    seed = int(np.argmax(bad[:, first_step]))
+    iteration = int(iterations[seed, first_step])
+    quantities = [n for n, ok in zip(names, flags[seed, first_step], strict=True) if not ok]
+    return TrainingDivergedError(
+        iteration,
+        (iteration + 1) * steps_per_iteration,
+        quantities,
+        seed if per_seed else None,
+    )
+
+
+class Trainer:
+    """Chunked driver for the worker: jitted chunks, divergence checks, policy extraction.
+
+    Single run: `init(key)`, `run_chunk(state, n)`. Several seeds in one program:
+    `init_seeds(keys [S, 2])`, `run_chunk_seeds(state, n)` (every leaf gains a leading [S]
+    axis; `seed_states` / `stack_seeds` convert). Each distinct n compiles once.
+    """
+
+    def __init__(self, config: RunConfig, env: Any = None) -> None:
+        self.config = config
+        self.program = TrainingProgram(config, env)
+        self.algorithm = self.program.algorithm
+        self._init = jax.jit(self.program.init)
+        self._init_seeds = jax.jit(jax.vmap(self.program.init))
+        self._chunks: dict[tuple[int, bool], Any] = {}
+        self._policy_apply = jax.jit(make_policy_apply(config))
+
+    @property
+    def steps_per_iteration(self) -> int:
+        return self.program.steps_per_iteration
+
+    @property
+    def num_iterations(self) -> int:
+        """Iterations of the whole budget (config.train.num_iterations)."""
+        return self.config.train.num_iterations
+
+    def env_steps(self, state: TrainState) -> int | list[int]:
+        """Environment transitions done so far (per seed for a seed batch)."""
+        iterations = np.asarray(state.iteration)
+        if iterations.ndim:
+            return [int(i) * self.steps_per_iteration for i in iterations]
+        return int(iterations) * self.steps_per_iteration
+
+    def init(self, key: Array) -> TrainState:
+        return self._init(key)
+
+    def init_seeds(self, keys: Array) -> TrainState:
+        """Initial states of S seeds from keys `[S, 2]`, stacked on a leading axis."""
+        return self._init_seeds(keys)
+
+    def state_template(self, num_seeds: int | None = None) -> Any:
+        """Shapes and dtypes of a state (for `load_checkpoint`), computed without running."""
+        if num_seeds is None:
+            return jax.eval_shape(self.program.init, seed_key(0))
+        keys = jax.ShapeDtypeStruct((num_seeds, 2), jnp.uint32)
+        return jax.eval_shape(jax.vmap(self.program.init), keys)
+
+    def chunk_function(self, num_iterations: int, per_seed: bool = False) -> Any:
+        """The jitted chunk `state -> (state, metrics)` (exposed for benchmarks: `.lower`)."""
+        cache_key = (num_iterations, per_seed)
+        if cache_key not in self._chunks:
+            def run(state: TrainState) -> tuple[TrainState, Any]:
+                return self.program.run(state, num_iterations)
+
+            self._chunks[cache_key] = jax.jit(jax.vmap(run) if per_seed else run)
+        return self._chunks[cache_key]
+
+    def _run(self, state: TrainState, num_iterations: int, per_seed: bool):
+        if num_iterations < 1:
+            raise ValueError(f"num_iterations must be >= 1, got {num_iterations}")
+        new_state, metrics = self.chunk_function(num_iterations, per_seed)(state)
+        metrics = jax.device_get(metrics)
+        error = _first_divergence(metrics, self.steps_per_iteration, per_seed)
+        if error is not None:
+            raise error
+        return new_state, metrics
+
+    def run_chunk(self, state: TrainState, num_iterations: int) -> tuple[TrainState, Any]:
+        """Advance one run by `num_iterations`; metrics are numpy arrays `[n, ...]`.
+
+        Raises TrainingDivergedError naming the first iteration and the non-finite quantities.
+        """
+        return self._run(state, num_iterations, per_seed=False)
+
+    def run_chunk_seeds(self, state: TrainState, num_iterations: int) -> tuple[TrainState, Any]:
+        """`run_chunk` for a seed batch; metrics `[S, n, ...]`."""
+        return self._run(state, num_iterations, per_seed=True)
+
+    @staticmethod
+    def seed_states(state: TrainState) -> list[TrainState]:
+        """Split a seed batch into one state per seed."""
+        count = int(np.asarray(state.iteration).shape[0])
+        return [jax.tree_util.tree_map(lambda x, i=i: x[i], state) for i in range(count)]
+
+    @staticmethod
+    def stack_seeds(states: list[TrainState]) -> TrainState:
+        """Inverse of `seed_states`."""
+        return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *states)
+
+    @staticmethod
+    def seed_metrics(metrics: Any, seed_index: int) -> Any:
+        """One seed's metrics out of `run_chunk_seeds`'s."""
+        return jax.tree_util.tree_map(lambda x: x[seed_index], metrics)
+
+    @staticmethod
+    def policy_params(state: TrainState) -> PolicyParams:
+        return PolicyParams(state.learner.actor_params, state.normalizers.obs)
+
+    def policy_apply(self, params: PolicyParams, obs: Array) -> Array:
+        """Mean action `[..., 2, 4]` for observations `[..., 2, 55]` (jitted)."""
+        return self._policy_apply(params, obs)
+
+    def curve_rows(self, metrics: Any) -> list[tuple[int, str, float]]:
+        """(env_step, metric, value) rows of one seed's chunk metrics."""
+        return curve_rows(metrics, self.steps_per_iteration)

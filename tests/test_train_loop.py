@@ -1,0 +1,231 @@
+"""The chunked training loop on the real pursuit env at toy sizes: determinism, exact resume
+from a checkpoint, vmapped seeds, divergence errors, the curve cadence, policy extraction."""
+
+import os
+
+import tasrp  # noqa: F401  (before jax: sets the CPU XLA flag)
+
+# isort: split
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from tasrp.algos.running_stats import normalize
+from tasrp.checkpoint import CheckpointError
+from tasrp.config import make_run_config
+from tasrp.train import (
+    Trainer,
+    TrainingDivergedError,
+    load_checkpoint,
+    make_train,
+    save_checkpoint,
+    seed_key,
+)
+
+ENVS, HORIZON = 4, 4
+STEPS_PER_ITERATION = ENVS * HORIZON
+CADENCE = int(2.5 * STEPS_PER_ITERATION)  # points after iterations 2, 4, 7, 9 (0-based)
+
+
+def tiny_config(algorithm="tasrp", iterations=4):
+    return make_run_config(
+        algorithm,
+        scenario="random",
+        env={"episode_actions": 6},
+        train={
+            "num_envs": ENVS,
+            "rollout_length": HORIZON,
+            "num_minibatches": 2,
+            "update_epochs": 2,
+            "total_env_steps": iterations * STEPS_PER_ITERATION,
+            "hidden_sizes": [16, 16],
+            "curve_every_env_steps": CADENCE,
+        },
+    )
+
+
+@pytest.fixture(scope="module")
+def trainer():
+    return Trainer(tiny_config())
+
+
+def leaves_equal(a, b) -> bool:
+    la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    return len(la) == len(lb) and all(
+        np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)
+        for x, y in zip(la, lb, strict=True)
+    )
+
+
+def test_same_key_gives_identical_parameters_and_training_moves_them(trainer):
+    first, metrics = trainer.run_chunk(trainer.init(seed_key(3)), 2)
+    second, _ = trainer.run_chunk(trainer.init(seed_key(3)), 2)
+    assert leaves_equal(first, second)
+    other, _ = trainer.run_chunk(trainer.init(seed_key(4)), 2)
+    assert not leaves_equal(first.learner.actor_params, other.learner.actor_params)
+    initial = trainer.init(seed_key(3))
+    assert not leaves_equal(first.learner.actor_params, initial.learner.actor_params)
+    assert int(first.iteration) == 2 and trainer.env_steps(first) == 2 * STEPS_PER_ITERATION
+    np.testing.assert_array_equal(metrics["iteration"], [0, 1])
+    assert trainer.chunk_function(2)._cache_size() == 1  # no retrace between chunks
+
+
+def test_resume_from_checkpoint_reproduces_the_uninterrupted_run(trainer, tmp_path):
+    uninterrupted, metrics_a = trainer.run_chunk(trainer.init(seed_key(5)), 2)
+    uninterrupted, metrics_b = trainer.run_chunk(uninterrupted, 2)
+
+    state, _ = trainer.run_chunk(trainer.init(seed_key(5)), 2)
+    path = save_checkpoint(tmp_path / "run.ckpt", state)
+    del state
+    resumed = load_checkpoint(path, trainer.state_template())
+    resumed, metrics_resumed = trainer.run_chunk(resumed, 2)
+
+    assert leaves_equal(resumed, uninterrupted)
+    assert leaves_equal(metrics_resumed, metrics_b)
+    np.testing.assert_array_equal(metrics_resumed["iteration"], [2, 3])
+    # The whole budget in one jitted call (make_train) is the same run again.
+    whole, whole_metrics = jax.jit(make_train(tiny_config()))(seed_key(5))
+    assert leaves_equal(whole.learner, uninterrupted.learner)
+    np.testing.assert_array_equal(
+        whole_metrics["learner"]["actor_loss"],
+        np.concatenate([metrics_a["learner"]["actor_loss"], metrics_b["learner"]["actor_loss"]]),
+    )
+
+
+def test_vmapped_seeds_equal_the_seeds_run_one_by_one(trainer):
+    keys = jnp.stack([seed_key(11), seed_key(12)])
+    batch, metrics = trainer.run_chunk_seeds(trainer.init_seeds(keys), 2)
+    assert metrics["learner"]["actor_loss"].shape == (2, 2)
+    for index, state in enumerate(Trainer.seed_states(batch)):
+        single, single_metrics = trainer.run_chunk(trainer.init(keys[index]), 2)
+        for got, want in zip(
+            jax.tree_util.tree_leaves(state), jax.tree_util.tree_leaves(single), strict=True
+        ):
+            np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=2e-5, atol=2e-6)
+        np.testing.assert_allclose(
+            Trainer.seed_metrics(metrics, index)["learner"]["value_loss"],
+            single_metrics["learner"]["value_loss"],
+            rtol=1e-4,
+        )
+    restacked = Trainer.stack_seeds(Trainer.seed_states(batch))
+    assert leaves_equal(restacked, batch)
+
+
+def poison(state, path=("params", "tracking", "kernel")):
+    params = state.learner.actor_params
+    leaf = params
+    for key in path:
+        leaf = leaf[key]
+    bad = leaf.at[..., 0, 0].set(jnp.nan)
+    tracking = {**params["params"]["tracking"], "kernel": bad}
+    new_params = {"params": {**params["params"], "tracking": tracking}}
+    return state.replace(learner=state.learner.replace(actor_params=new_params))
+
+
+def test_nan_stops_training_naming_the_iteration_and_quantity(trainer):
+    state, _ = trainer.run_chunk(trainer.init(seed_key(6)), 2)
+    with pytest.raises(TrainingDivergedError) as raised:
+        trainer.run_chunk(poison(state), 2)
+    error = raised.value
+    assert error.iteration == 2 and error.env_step == 3 * STEPS_PER_ITERATION
+    assert "actor_params" in error.quantities and "actor_loss" in error.quantities
+    assert "iteration 2" in str(error) and "actor_params" in str(error)
+    keys = jnp.stack([seed_key(6), seed_key(7)])
+    batch, _ = trainer.run_chunk_seeds(trainer.init_seeds(keys), 2)
+    states = Trainer.seed_states(batch)
+    with pytest.raises(TrainingDivergedError) as raised:
+        trainer.run_chunk_seeds(Trainer.stack_seeds([states[0], poison(states[1])]), 2)
+    assert raised.value.seed_index == 1 and raised.value.iteration == 2
+
+
+def test_curve_points_at_fixed_env_step_cadence_across_chunks(trainer):
+    state = trainer.init(seed_key(8))
+    chunks = []
+    for _ in range(5):
+        state, metrics = trainer.run_chunk(state, 2)
+        chunks.append(metrics)
+    emitted = np.concatenate([m["curve_emit"] for m in chunks])
+    np.testing.assert_array_equal(np.flatnonzero(emitted), [2, 4, 7, 9])
+    rows = [row for m in chunks for row in trainer.curve_rows(m)]
+    steps = sorted({step for step, _, _ in rows})
+    assert steps == [
+        3 * STEPS_PER_ITERATION,
+        5 * STEPS_PER_ITERATION,
+        8 * STEPS_PER_ITERATION,
+        10 * STEPS_PER_ITERATION,
+    ]
+    # Window contents: iterations 0-2, 3-4, 5-7, 8-9.
+    windows = [(0, 3), (3, 5), (5, 8), (8, 10)]
+    episodes = np.concatenate([m["episodes"]["episodes"] for m in chunks])
+    successes = np.concatenate([m["episodes"]["success"] for m in chunks])
+    losses = np.concatenate([m["learner"]["value_loss"] for m in chunks])
+    lam = np.concatenate([m["lambda_c"] for m in chunks])
+    by_step = {}
+    for step, name, value in rows:
+        by_step.setdefault(step, {})[name] = value
+    for (start, stop), step in zip(windows, steps, strict=True):
+        point = by_step[step]
+        assert point["episodes"] == episodes[start:stop].sum() > 0
+        assert point["success_rate"] == pytest.approx(
+            successes[start:stop].sum() / episodes[start:stop].sum()
+        )
+        assert point["value_loss"] == pytest.approx(losses[start:stop].mean(), rel=1e-5)
+        assert point["lambda_c"] == pytest.approx(lam[stop - 1])
+    expected = {
+        "success_rate",
+        "obstacle_crash_rate",
+        "boundary_crash_rate",
+        "collisions",
+        "mean_return",
+        "mean_cost",
+        "lambda_c",
+        "kl",
+        "entropy",
+        "actor_loss",
+        "aux_loss",
+        "cost_value_loss",
+    }
+    assert expected <= set(by_step[steps[0]])
+
+
+def test_policy_apply_is_the_deterministic_fused_mean(trainer, tmp_path):
+    state, _ = trainer.run_chunk(trainer.init(seed_key(9)), 2)
+    params = trainer.policy_params(state)
+    obs = state.env_state.obs[0]
+    action = trainer.policy_apply(params, obs)
+    assert action.shape == (2, 4)
+    expected = trainer.algorithm.policy(
+        params.actor_params, normalize(state.normalizers.obs, obs), obs
+    ).mean
+    np.testing.assert_allclose(np.asarray(action), np.asarray(expected), rtol=1e-6)
+    path = save_checkpoint(tmp_path / "policy.ckpt", state)
+    loaded = load_checkpoint(path, trainer.state_template())
+    np.testing.assert_array_equal(
+        np.asarray(trainer.policy_apply(trainer.policy_params(loaded), obs)), np.asarray(action)
+    )
+
+
+def test_checkpoint_is_atomic_and_refuses_mismatches(trainer, tmp_path, monkeypatch):
+    state = trainer.init(seed_key(10))
+    path = save_checkpoint(tmp_path / "ckpt" / "run.ckpt", state)
+    original = path.read_bytes()
+    assert leaves_equal(load_checkpoint(path, trainer.state_template()), state)
+
+    def broken_fsync(fd):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "fsync", broken_fsync)
+    with pytest.raises(OSError, match="disk full"):
+        save_checkpoint(path, trainer.run_chunk(state, 2)[0])
+    monkeypatch.undo()
+    assert path.read_bytes() == original
+    assert sorted(p.name for p in path.parent.iterdir()) == ["run.ckpt"]
+
+    other = Trainer(tiny_config("tasrp-no-cost"))
+    with pytest.raises(CheckpointError, match="does not match"):
+        load_checkpoint(path, other.state_template())
+    garbage = tmp_path / "garbage.ckpt"
+    garbage.write_bytes(b"\x00not a checkpoint")
+    with pytest.raises(CheckpointError):
+        load_checkpoint(garbage, trainer.state_template())
