@@ -23,6 +23,13 @@ def provenance() -> dict[str, Any]:
             commit = subprocess.run(
                 ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
             ).stdout.strip()
+            dirty = subprocess.run(
+                ["git", "status", "--porcelain", "--untracked-files=no"],
+                capture_output=True,
+                text=True,
+                check=True,
+            ).stdout.strip()
+            commit += "-dirty" if dirty else ""
         except (OSError, subprocess.CalledProcessError):
             commit = "unknown"
     return {

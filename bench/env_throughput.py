@@ -13,10 +13,10 @@ from __future__ import annotations
 import argparse
 import time
 
-import tasrp  # noqa: F401  (sets the CPU XLA flag before jax starts)
 import jax
 import jax.numpy as jnp
 
+import tasrp  # noqa: F401  (sets the CPU XLA flag before the jax backend starts)
 from bench.common import provenance, write_result
 from tasrp.env import make_env
 from tasrp.env.batched import BatchedPursuitEnv
@@ -100,8 +100,14 @@ def main() -> None:
         rows.append(row)
     write_result(
         args.name,
-        {"benchmark": "env_throughput", **provenance(), "scenario": args.scenario,
-         "noise": args.noise, "rollout": ROLLOUT, "rows": rows},
+        {
+            "benchmark": "env_throughput",
+            **provenance(),
+            "scenario": args.scenario,
+            "noise": args.noise,
+            "rollout": ROLLOUT,
+            "rows": rows,
+        },
     )
 
 
