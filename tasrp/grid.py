@@ -47,6 +47,14 @@ AXES = ("algorithm", "scenario", "noise", "seed")
 _VALUE_REPR_LIMIT = 200
 
 
+class _Missing:
+    def __repr__(self) -> str:
+        return "nothing"
+
+
+MISSING = _Missing()  # the `value` of a GridSpecError for a required key that is absent
+
+
 class GridSpecError(ValueError):
     """A grid spec cannot be used: `path`, dotted `key`, the `value` given, what is `allowed`."""
 
@@ -206,7 +214,7 @@ def _from_pydantic(path: str | Path, err: ValidationError) -> GridSpecError:
         owner = _model_at(loc[:-1])
         allowed = f"a key among {_fields(owner)}" if owner else "no extra keys"
     elif kind == "missing":
-        allowed = "this key is required"
+        return GridSpecError(path, key, MISSING, "this key is required")
     elif kind == "literal_error":
         allowed = f"one of {first['ctx']['expected']}"
     elif kind == "string_pattern_mismatch":

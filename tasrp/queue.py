@@ -11,16 +11,19 @@ LOCKED` on PostgreSQL (concurrent claimers skip each other's rows).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from sqlalchemy import delete, func, insert, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from tasrp.grid import Grid
 from tasrp.jobs import LeaseLost
 from tasrp.store.clock import db_epoch
 from tasrp.store.database import Database
 from tasrp.store.schema import Experiment, ExperimentRun, Run
+
+if TYPE_CHECKING:
+    from tasrp.grid import Grid
 
 DEFAULT_LEASE_SECONDS = 60.0
 ERROR_TEXT_LIMIT = 20_000
@@ -332,3 +335,8 @@ def status_counts(db: Database, experiment: int | None = None) -> dict[str, int]
     with db.session(write=False) as session:
         counts = dict(session.execute(query).all())
     return {status: counts.get(status, 0) for status in ("queued", "running", "done", "failed")}
+
+
+def record_provenance(db: Database, lease: Lease, columns: dict[str, object]) -> None:
+    """Store the attempt's reproducibility record (tasrp.provenance) on the run row."""
+    _update_owned(db, lease, **columns)

@@ -1,0 +1,601 @@
+"""The `tasrp` command line: queue grids, run workers, watch progress, read results.
+
+Exit codes: 0 success; 1 the work did not finish (failed runs, a missing job, a database
+error); 2 bad input (a grid spec, an option, an unknown experiment or run), with nothing
+queued and the database untouched. Heavy modules (jax, SQLAlchemy engines, rich tables)
+are imported inside the commands so that `tasrp --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+import time
+from collections.abc import Iterator
+from enum import StrEnum
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any, NoReturn
+
+import typer
+
+if TYPE_CHECKING:
+    from tasrp.store.database import Database
+
+EXIT_FAILED = 1
+EXIT_BAD_INPUT = 2
+
+app = typer.Typer(
+    name="tasrp",
+    help="TASRP multi-UAV pursuit experiments: grids, workers, results.\n\n"
+    "Example: tasrp run experiments/smoke.yaml && tasrp status",
+    no_args_is_help=True,
+    add_completion=False,
+    rich_markup_mode=None,
+)
+runs_app = typer.Typer(
+    help="List and inspect runs.\n\nExample: tasrp runs list --status failed",
+    no_args_is_help=True,
+)
+db_app = typer.Typer(
+    help="Database schema.\n\nExample: tasrp db upgrade --db results.db",
+    no_args_is_help=True,
+)
+app.add_typer(runs_app, name="runs")
+app.add_typer(db_app, name="db")
+
+
+class Executor(StrEnum):
+    local = "local"
+    ray = "ray"
+
+
+class ExportTable(StrEnum):
+    evaluations = "evaluations"
+    runs = "runs"
+    curves = "curves"
+
+
+class ExportFormat(StrEnum):
+    csv = "csv"
+    json = "json"
+
+
+DbOption = Annotated[
+    str,
+    typer.Option(
+        "--db",
+        envvar="TASRP_DB",
+        help="Database: a SQLAlchemy URL (postgresql+psycopg://...) or a SQLite file path.",
+    ),
+]
+JsonOption = Annotated[bool, typer.Option("--json", help="Machine-readable JSON on stdout.")]
+ExperimentOption = Annotated[
+    str | None, typer.Option("--experiment", "-e", help="Only this experiment (grid name).")
+]
+CheckpointsOption = Annotated[
+    Path,
+    typer.Option(
+        envvar="TASRP_CHECKPOINTS",
+        help="Checkpoint root; each run uses <root>/<config hash>. Share it between hosts "
+        "so a retried run resumes anywhere.",
+    ),
+]
+LeaseOption = Annotated[
+    float,
+    typer.Option(min=1.0, help="Lease length in seconds; a worker renews it every quarter."),
+]
+
+
+def _fail(message: str, code: int = EXIT_FAILED) -> NoReturn:
+    typer.echo(f"tasrp: {message}", err=True)
+    raise typer.Exit(code)
+
+
+def _print_json(value: Any) -> None:
+    typer.echo(json.dumps(value, indent=2, default=str))
+
+
+def _open(target: str, *, create: bool = False, upgrade: bool = True) -> Database:
+    """Open the database; a missing file (unless `create`) is bad input, exit 2."""
+    from sqlalchemy.exc import SQLAlchemyError
+
+    from tasrp.store.database import (
+        DatabaseMissingError,
+        SchemaError,
+        open_database,
+        redact_text,
+    )
+
+    try:
+        return open_database(target, upgrade=upgrade, must_exist=not create)
+    except DatabaseMissingError as err:
+        _fail(f"{err} (create one with `tasrp run GRID --db {target}`)", EXIT_BAD_INPUT)
+    except SchemaError as err:
+        _fail(str(err))
+    except SQLAlchemyError as err:
+        _fail(f"cannot open the database: {redact_text(str(err), target)}")
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr() -> Iterator[None]:
+    """Route prints to stderr while importing the training stack.
+
+    mujoco.mjx prints 'Failed to import warp' to stdout when imported; stdout must carry
+    nothing but a command's own output (--json, CSV).
+    """
+    with contextlib.redirect_stdout(sys.stderr):
+        yield
+
+
+def _console() -> Any:
+    from rich.console import Console
+
+    return Console()
+
+
+@app.command()
+def run(
+    grid: Annotated[Path, typer.Argument(help="Grid spec (YAML), e.g. experiments/smoke.yaml.")],
+    db: DbOption = "tasrp.db",
+    workers: Annotated[
+        int | None,
+        typer.Option(min=1, help="Local workers [default: one per GPU, or 1 without GPUs]."),
+    ] = None,
+    queue_only: Annotated[
+        bool, typer.Option("--queue-only", help="Queue the runs and exit; workers join later.")
+    ] = False,
+    executor: Annotated[
+        Executor, typer.Option(help="local: worker subprocesses; ray: one Ray task per run.")
+    ] = Executor.local,
+    retry_failed: Annotated[
+        bool, typer.Option("--retry-failed", help="Queue failed runs again, fresh attempts.")
+    ] = False,
+    checkpoints: CheckpointsOption = Path("checkpoints"),
+    lease_seconds: LeaseOption = 60.0,
+    log_dir: Annotated[Path, typer.Option(help="Where local workers write their logs.")] = Path(
+        "runs/logs"
+    ),
+    as_json: JsonOption = False,
+) -> None:
+    """Queue every cell of GRID not yet in the database, then run workers until it is finished.
+
+    Re-running the same grid queues nothing new and resumes what is unfinished; finished
+    runs are never redone.
+
+    Example: tasrp run experiments/smoke.yaml --workers 2
+    """
+    import importlib.util
+
+    with _stdout_to_stderr():
+        from tasrp.grid import GridSpecError, load_grid
+        from tasrp.queue import enqueue_grid, experiment_id, status_counts
+    try:
+        spec = load_grid(grid)
+    except GridSpecError as err:
+        _fail(str(err), EXIT_BAD_INPUT)
+    if not queue_only:
+        if executor is Executor.ray:
+            from tasrp.executors import ExecutorUnavailableError, import_ray
+
+            try:
+                import_ray()
+            except ExecutorUnavailableError as err:
+                _fail(str(err), EXIT_BAD_INPUT)
+        if importlib.util.find_spec("tasrp.job") is None:
+            _fail("tasrp.job.execute_run is not in this checkout yet: use --queue-only")
+
+    from tasrp.store.database import database_url
+
+    database = _open(db, create=True)
+    report = enqueue_grid(database, spec, retry_failed=retry_failed)
+    summary: dict[str, Any] = {"database": database.url, **vars(report)}
+    if not as_json:
+        typer.echo(
+            f"{report.experiment}: {report.cells} cells, {report.added} queued now, "
+            f"{report.existing} already in {database.url}"
+            + (f", {report.requeued} failed runs queued again" if report.requeued else "")
+        )
+    if not queue_only:
+        if executor is Executor.ray:
+            _run_ray(database, database_url(db), report.experiment, checkpoints, lease_seconds)
+        else:
+            _run_local(
+                database, database_url(db), report.experiment, workers, checkpoints,
+                lease_seconds, log_dir, show_live=not as_json,
+            )
+    counts = status_counts(database, experiment_id(database, report.experiment))
+    database.close()
+    summary["counts"] = counts
+    if as_json:
+        _print_json(summary)
+    elif not queue_only:
+        typer.echo(" ".join(f"{k}={v}" for k, v in counts.items()))
+    if not queue_only and (counts["failed"] or counts["queued"] or counts["running"]):
+        raise typer.Exit(EXIT_FAILED)
+
+
+def _run_local(
+    database: Database,
+    url: str,
+    experiment: str,
+    workers: int | None,
+    checkpoints: Path,
+    lease_seconds: float,
+    log_dir: Path,
+    show_live: bool,
+) -> None:
+    import signal
+
+    from tasrp.executors import default_worker_count, start_local_workers, visible_gpus
+
+    gpus = visible_gpus()
+    count = workers or default_worker_count(gpus)
+    started = start_local_workers(
+        url, count, experiment=experiment, checkpoints=checkpoints,
+        lease_seconds=lease_seconds, log_dir=log_dir, gpus=gpus,
+    )
+    if show_live:
+        typer.echo(f"{count} worker(s), logs in {log_dir}/", err=True)
+    try:
+        _watch(database, experiment, lambda: all(w.finished() for w in started), show_live)
+    except KeyboardInterrupt:
+        typer.echo("stopping workers (they checkpoint first) ...", err=True)
+        for worker in started:
+            if not worker.finished():
+                worker.process.send_signal(signal.SIGTERM)
+        for worker in started:
+            worker.process.wait()
+    finally:
+        for worker in started:
+            worker.close()
+    broken = [w for w in started if w.process.returncode not in (0, None)]
+    for worker in broken:
+        tail = worker.log_path.read_text(errors="replace").splitlines()[-5:]
+        typer.echo(f"worker exited with {worker.process.returncode}; {worker.log_path}:", err=True)
+        for line in tail:
+            typer.echo(f"  {line}", err=True)
+
+
+def _run_ray(
+    database: Database, url: str, experiment: str, checkpoints: Path, lease_seconds: float
+) -> None:
+    from tasrp.executors import run_with_ray
+    from tasrp.export import run_rows
+
+    def queued() -> list[int]:
+        rows = run_rows(database, experiment, filters={"status": "queued"})
+        return [row["id"] for row in rows]
+
+    run_with_ray(
+        url, queued(), checkpoints=checkpoints.resolve(), lease_seconds=lease_seconds,
+        pending=queued,
+    )
+
+
+def _watch(database: Database, experiment: str | None, finished: Any, show_live: bool) -> None:
+    """Poll the database once a second until `finished()`; live bars on a terminal."""
+    from tasrp.progress import LiveProgress, read_status
+
+    console = _console()
+    if not (show_live and console.is_terminal):
+        while not finished():
+            time.sleep(1.0)
+        return
+    with LiveProgress(console) as live:
+        while True:
+            live.update(read_status(database, experiment))
+            if finished():
+                break
+            time.sleep(1.0)
+
+
+@app.command()
+def worker(
+    db: DbOption = "tasrp.db",
+    worker_id: Annotated[
+        str | None, typer.Option(help="Name stored with the runs [default: <host>-<pid>].")
+    ] = None,
+    experiment: ExperimentOption = None,
+    max_runs: Annotated[int | None, typer.Option(min=1, help="Leave after this many runs.")] = None,
+    wait: Annotated[
+        bool, typer.Option("--wait", help="Keep polling for new work when the queue is empty.")
+    ] = False,
+    poll_seconds: Annotated[float, typer.Option(min=0.1, help="Polling interval.")] = 5.0,
+    checkpoints: CheckpointsOption = Path("checkpoints"),
+    lease_seconds: LeaseOption = 60.0,
+    as_json: JsonOption = False,
+) -> None:
+    """Claim and execute queued runs until none is left (join from any shell or host).
+
+    SIGTERM or Ctrl-C: the current run checkpoints and goes back to the queue.
+
+    Example: tasrp worker --db postgresql+psycopg://tasrp@db-host/tasrp --experiment paper-main
+    """
+    import logging
+    import threading
+
+    with _stdout_to_stderr():
+        from tasrp.worker import (
+            JobUnavailableError,
+            WorkerOptions,
+            default_worker_id,
+            install_stop_signals,
+            run_worker,
+        )
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    _open(db).close()  # bad input (missing file, schema) exits here with its code
+    options = WorkerOptions(
+        db=db,
+        worker_id=worker_id or default_worker_id(),
+        checkpoints=checkpoints,
+        lease_seconds=lease_seconds,
+        experiment=experiment,
+        max_runs=max_runs,
+        wait=wait,
+        poll_seconds=poll_seconds,
+    )
+    stop = threading.Event()
+    install_stop_signals(stop)
+    try:
+        summary = run_worker(options, stop_requested=stop)
+    except JobUnavailableError as err:
+        _fail(str(err))
+    except KeyError:
+        _fail(f"no experiment named {experiment!r}", EXIT_BAD_INPUT)
+    outcome = {k: v for k, v in vars(summary).items()}
+    if as_json:
+        _print_json({"worker_id": options.worker_id, **outcome})
+    else:
+        typer.echo(" ".join(f"{k}={len(v)}" for k, v in outcome.items()))
+
+
+@app.command()
+def status(
+    db: DbOption = "tasrp.db",
+    experiment: ExperimentOption = None,
+    watch: Annotated[
+        bool, typer.Option("--watch", help="Live progress bars until nothing is left to run.")
+    ] = False,
+    as_json: JsonOption = False,
+) -> None:
+    """Runs per experiment (queued / running / done / failed), progress, throughput, ETA.
+
+    Example: tasrp status --experiment paper-main
+    """
+    from tasrp.progress import (
+        experiments_table,
+        format_duration,
+        format_steps,
+        read_status,
+        runs_table,
+    )
+
+    database = _open(db)
+    try:
+        snapshot = read_status(database, experiment)
+    except KeyError:
+        _fail(f"no experiment named {experiment!r}", EXIT_BAD_INPUT)
+    if watch:
+        def finished() -> bool:
+            counts = read_status(database, experiment).counts()
+            return counts["queued"] + counts["running"] == 0
+
+        _watch(database, experiment, finished, show_live=True)
+        snapshot = read_status(database, experiment)
+    database.close()
+    if as_json:
+        _print_json(snapshot.as_dict())
+        return
+    console = _console()
+    console.print(experiments_table(snapshot))
+    shown = [r for r in snapshot.runs if experiment is not None or r.status == "running"]
+    if shown:
+        console.print(runs_table(shown, title=experiment or "running"))
+    console.print(
+        f"throughput {format_steps(snapshot.throughput)} env steps/s, "
+        f"ETA {format_duration(snapshot.eta_s)}"
+    )
+
+
+@runs_app.command("list")
+def runs_list(
+    db: DbOption = "tasrp.db",
+    experiment: ExperimentOption = None,
+    run_status: Annotated[
+        str | None, typer.Option("--status", help="queued, running, done or failed.")
+    ] = None,
+    algorithm: Annotated[str | None, typer.Option(help="e.g. tasrp, mappo.")] = None,
+    scenario: Annotated[str | None, typer.Option(help="Training layouts, e.g. mixed.")] = None,
+    noise: Annotated[str | None, typer.Option(help="clean or noisy.")] = None,
+    seed: Annotated[int | None, typer.Option(help="Training seed.")] = None,
+    as_json: JsonOption = False,
+) -> None:
+    """Runs matching every filter given.
+
+    Example: tasrp runs list --experiment paper-main --algorithm tasrp --status done
+    """
+    from tasrp.export import run_rows
+    from tasrp.progress import STATUSES
+
+    if run_status is not None and run_status not in STATUSES:
+        _fail(f"--status {run_status!r}: allowed: one of {list(STATUSES)}", EXIT_BAD_INPUT)
+    database = _open(db)
+    filters = {"status": run_status, "algorithm": algorithm, "scenario": scenario,
+               "noise": noise, "seed": seed}
+    try:
+        _experiment_must_exist(database, experiment)
+        rows = run_rows(database, experiment, filters=filters)
+    finally:
+        database.close()
+    if as_json:
+        _print_json(rows)
+        return
+    from rich.table import Table
+
+    table = Table(title=f"{len(rows)} run(s)")
+    headers = {"id": "id", "algorithm": "algorithm", "scenario": "layouts", "noise": "noise",
+               "seed": "seed", "status": "status", "attempts": "tries", "wall_time_s": "wall s",
+               "config_hash": "hash"}
+    for header in headers.values():
+        table.add_column(header, no_wrap=True)
+    for row in rows:
+        cells = {**row, "config_hash": row["config_hash"][:8],
+                 "attempts": f"{row['attempts']}/{row['max_attempts']}",
+                 "wall_time_s": f"{row['wall_time_s']:.0f}"}
+        table.add_row(*(str(cells[c]) for c in headers))
+    _console().print(table)
+
+
+def _experiment_must_exist(database: Database, experiment: str | None) -> None:
+    if experiment is None:
+        return
+    with _stdout_to_stderr():
+        from tasrp.queue import experiment_id
+    try:
+        experiment_id(database, experiment)
+    except KeyError:
+        _fail(f"no experiment named {experiment!r}", EXIT_BAD_INPUT)
+
+
+@runs_app.command("show")
+def runs_show(
+    run_ref: Annotated[str, typer.Argument(metavar="RUN", help="Run id or config-hash prefix.")],
+    db: DbOption = "tasrp.db",
+    as_json: JsonOption = False,
+) -> None:
+    """One run: status, error, provenance, evaluation means, curves, artifacts, config.
+
+    Example: tasrp runs show 3
+    """
+    from tasrp.export import find_run, run_details
+
+    database = _open(db)
+    try:
+        run_id = find_run(database, run_ref)
+        if run_id is None:
+            _fail(f"no run {run_ref!r} (give an id or a unique config-hash prefix)",
+                  EXIT_BAD_INPUT)
+        details = run_details(database, run_id)
+    finally:
+        database.close()
+    if as_json:
+        _print_json(details)
+        return
+    console = _console()
+    skip = {"config", "evaluation_means", "curve_points", "artifacts", "package_versions"}
+    for key, value in details.items():
+        if key not in skip:
+            console.print(f"[bold]{key}[/bold]: {value}", highlight=False)
+    console.print(f"[bold]package_versions[/bold]: {details['package_versions']}")
+    for scenario, means in details["evaluation_means"].items():
+        console.print(f"[bold]eval {scenario}[/bold]: {means}")
+    console.print(f"[bold]curve points[/bold]: {details['curve_points']}")
+    for artifact in details["artifacts"]:
+        console.print(f"[bold]artifact[/bold]: {artifact}")
+    console.print_json(json.dumps(details["config"]))
+
+
+@app.command()
+def export(
+    table: Annotated[ExportTable, typer.Argument(help="What to export.")] = ExportTable.evaluations,
+    db: DbOption = "tasrp.db",
+    experiment: ExperimentOption = None,
+    output_format: Annotated[ExportFormat, typer.Option("--format", help="csv or json.")] = (
+        ExportFormat.csv
+    ),
+    out: Annotated[Path | None, typer.Option(help="Output file [default: stdout].")] = None,
+    include_unfinished: Annotated[
+        bool,
+        typer.Option("--include-unfinished", help="Also rows of runs not done (may be partial)."),
+    ] = False,
+) -> None:
+    """Results as CSV or JSON: evaluation rounds, runs, or training curves.
+
+    Only finished runs unless --include-unfinished.
+
+    Example: tasrp export evaluations --experiment paper-main --out paper-main.csv
+    """
+    from tasrp.export import EXPORT_COLUMNS, table_rows, write_csv, write_json
+
+    database = _open(db)
+    try:
+        _experiment_must_exist(database, experiment)
+        rows = table_rows(database, table.value, experiment, include_unfinished=include_unfinished)
+    finally:
+        database.close()
+    handle = sys.stdout if out is None else out.open("w", newline="")
+    try:
+        if output_format is ExportFormat.csv:
+            count = write_csv(rows, handle, EXPORT_COLUMNS[table.value])
+        else:
+            count = write_json(rows, handle)
+    finally:
+        if out is not None:
+            handle.close()
+    if out is not None:
+        typer.echo(f"{count} {table.value} rows -> {out}", err=True)
+
+
+@db_app.command("upgrade")
+def db_upgrade(db: DbOption = "tasrp.db", as_json: JsonOption = False) -> None:
+    """Create the database or migrate its schema to the newest revision.
+
+    Example: tasrp db upgrade --db postgresql+psycopg://tasrp@db-host/tasrp
+    """
+    from tasrp.store.database import head_revision, schema_revision
+
+    database = _open(db, create=True)
+    revision = schema_revision(database.engine)
+    result = {"database": database.url, "revision": revision, "head": head_revision()}
+    database.close()
+    if as_json:
+        _print_json(result)
+    else:
+        typer.echo(f"{result['database']}: schema at revision {revision} (head)")
+
+
+@db_app.command("current")
+def db_current(db: DbOption = "tasrp.db", as_json: JsonOption = False) -> None:
+    """The schema revision of the database and of this tasrp (changes nothing).
+
+    Example: tasrp db current --json
+    """
+    from tasrp.store.database import (
+        create_database_engine,
+        database_url,
+        head_revision,
+        redact_url,
+        sqlite_path,
+    )
+
+    url = database_url(db)
+    path = sqlite_path(url)
+    if path is not None and not path.exists():
+        _fail(f"no database at {path}", EXIT_BAD_INPUT)
+    engine = create_database_engine(url)
+    try:
+        from tasrp.store.database import schema_revision
+
+        revision = schema_revision(engine)
+    finally:
+        engine.dispose()
+    result = {"database": redact_url(url), "revision": revision, "head": head_revision()}
+    if as_json:
+        _print_json(result)
+    else:
+        typer.echo(f"{result['database']}: revision {revision}, this tasrp's head {result['head']}")
+
+
+def register_subcommands(main: typer.Typer) -> None:
+    """Attach the sub-apps owned by other modules (`env`; later `report`, `check`).
+
+    Each is added as `main.add_typer(<module>.<name>_app, name="<name>")`.
+    """
+
+
+register_subcommands(app)
+
+if __name__ == "__main__":
+    app()

@@ -1,0 +1,251 @@
+"""What `tasrp status` shows: per-experiment counts, per-run progress, ETAs, live bars.
+
+A snapshot is read in one short read transaction; rendering never touches the database.
+ETA of a run: remaining env steps / its last reported throughput. Overall ETA: remaining
+env steps of every unfinished run / the summed throughput of the running ones.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from sqlalchemy import func, select
+
+from tasrp.store.clock import db_epoch
+from tasrp.store.database import Database
+from tasrp.store.schema import Experiment, ExperimentRun, Run
+
+STATUSES = ("queued", "running", "done", "failed")
+
+
+@dataclass(frozen=True)
+class RunProgress:
+    """One run as the status view needs it."""
+
+    id: int
+    algorithm: str
+    scenario: str
+    noise: str
+    seed: int
+    status: str
+    attempts: int
+    max_attempts: int
+    worker_id: str | None
+    env_steps_done: int
+    total_env_steps: int
+    steps_per_second: float | None
+    lease_left_s: float | None
+    wall_time_s: float
+    error: str | None
+
+    @property
+    def remaining_env_steps(self) -> int:
+        return 0 if self.status == "done" else max(0, self.total_env_steps - self.env_steps_done)
+
+    @property
+    def eta_s(self) -> float | None:
+        if self.status != "running" or not self.steps_per_second:
+            return None
+        return self.remaining_env_steps / self.steps_per_second
+
+    def as_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "eta_s": self.eta_s}
+
+
+@dataclass(frozen=True)
+class StatusSnapshot:
+    """Counts per experiment and the runs in scope (one experiment, or all)."""
+
+    experiments: dict[str, dict[str, int]]
+    runs: tuple[RunProgress, ...]
+
+    def counts(self) -> dict[str, int]:
+        total = {status: 0 for status in STATUSES}
+        for run in self.runs:
+            total[run.status] += 1
+        return total
+
+    @property
+    def throughput(self) -> float:
+        return sum(r.steps_per_second or 0.0 for r in self.runs if r.status == "running")
+
+    @property
+    def eta_s(self) -> float | None:
+        unfinished = [r for r in self.runs if r.status in ("queued", "running")]
+        remaining = sum(r.remaining_env_steps for r in unfinished)
+        if remaining == 0:
+            return 0.0
+        return remaining / self.throughput if self.throughput > 0 else None
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "experiments": self.experiments,
+            "counts": self.counts(),
+            "throughput": self.throughput,
+            "eta_s": self.eta_s,
+            "runs": [r.as_dict() for r in self.runs],
+        }
+
+
+def read_status(db: Database, experiment: str | None = None) -> StatusSnapshot:
+    """Counts for every experiment; runs of `experiment` (every run when None).
+
+    KeyError if `experiment` does not exist.
+    """
+    with db.session(write=False) as session:
+        per_experiment = session.execute(
+            select(Experiment.name, Run.status, func.count())
+            .join(ExperimentRun, ExperimentRun.experiment_id == Experiment.id)
+            .join(Run, Run.id == ExperimentRun.run_id)
+            .group_by(Experiment.name, Run.status)
+        ).all()
+        names = session.scalars(select(Experiment.name).order_by(Experiment.id)).all()
+        lease_left = (Run.lease_expires_at - db_epoch()).label("lease_left")
+        query = select(Run, lease_left).order_by(Run.id)
+        if experiment is not None:
+            if experiment not in names:
+                raise KeyError(experiment)
+            query = query.join(ExperimentRun, ExperimentRun.run_id == Run.id).join(
+                Experiment, Experiment.id == ExperimentRun.experiment_id
+            ).where(Experiment.name == experiment)
+        rows = session.execute(query).all()
+    experiments = {name: {status: 0 for status in STATUSES} for name in names}
+    for name, status, count in per_experiment:
+        experiments[name][status] = count
+    runs = tuple(
+        RunProgress(
+            id=run.id,
+            algorithm=run.algorithm,
+            scenario=run.scenario,
+            noise=run.noise,
+            seed=run.seed,
+            status=run.status,
+            attempts=run.attempts,
+            max_attempts=run.max_attempts,
+            worker_id=run.worker_id,
+            env_steps_done=run.env_steps_done,
+            total_env_steps=run.total_env_steps,
+            steps_per_second=run.steps_per_second,
+            lease_left_s=lease_left if run.status == "running" else None,
+            wall_time_s=run.wall_time_s,
+            error=run.error,
+        )
+        for run, lease_left in rows
+    )
+    return StatusSnapshot(experiments=experiments, runs=runs)
+
+
+def format_duration(seconds: float | None) -> str:
+    """'1h02m', '3m05s', '42s'; '-' when unknown."""
+    if seconds is None or math.isnan(seconds):
+        return "-"
+    seconds = int(round(seconds))
+    hours, rest = divmod(seconds, 3600)
+    minutes, secs = divmod(rest, 60)
+    if hours:
+        return f"{hours}h{minutes:02d}m"
+    if minutes:
+        return f"{minutes}m{secs:02d}s"
+    return f"{secs}s"
+
+
+def format_steps(steps: float) -> str:
+    """Env steps with an SI suffix: 1.2M, 384k, 512."""
+    for scale, suffix in ((1e9, "G"), (1e6, "M"), (1e3, "k")):
+        if abs(steps) >= scale:
+            return f"{steps / scale:.3g}{suffix}"
+    return f"{steps:.0f}"
+
+
+def experiments_table(snapshot: StatusSnapshot) -> Any:
+    """A rich Table of run counts per experiment."""
+    from rich.table import Table
+
+    table = Table(title="experiments")
+    for column in ("experiment", *STATUSES, "total"):
+        table.add_column(column, justify="left" if column == "experiment" else "right")
+    for name, counts in snapshot.experiments.items():
+        table.add_row(name, *(str(counts[s]) for s in STATUSES), str(sum(counts.values())))
+    return table
+
+
+def runs_table(runs: tuple[RunProgress, ...] | list[RunProgress], title: str = "runs") -> Any:
+    """A rich Table with one row per run: identity, status, progress, throughput, ETA."""
+    from rich.table import Table
+
+    table = Table(title=title)
+    for column in ("id", "algorithm", "scenario", "noise", "seed", "status", "attempts",
+                   "env steps", "steps/s", "ETA", "worker"):
+        table.add_column(column, justify="right" if column in ("id", "seed", "steps/s") else "left")
+    for run in runs:
+        table.add_row(
+            str(run.id), run.algorithm, run.scenario, run.noise, str(run.seed), run.status,
+            f"{run.attempts}/{run.max_attempts}",
+            f"{format_steps(run.env_steps_done)}/{format_steps(run.total_env_steps)}",
+            "-" if run.steps_per_second is None else format_steps(run.steps_per_second),
+            format_duration(run.eta_s),
+            run.worker_id or "-",
+        )
+    return table
+
+
+class LiveProgress:
+    """Rich progress bars: one for the runs of an experiment, one per running run."""
+
+    def __init__(self, console: Any = None) -> None:
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+        )
+
+        self.progress = Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[rate]}"),
+            TextColumn("ETA {task.fields[eta]}"),
+            console=console,
+            transient=False,
+        )
+        self._overall = self.progress.add_task("runs done", total=1, rate="", eta="-")
+        self._per_run: dict[int, Any] = {}
+
+    def __enter__(self) -> LiveProgress:
+        self.progress.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.progress.stop()
+
+    def update(self, snapshot: StatusSnapshot) -> None:
+        counts = snapshot.counts()
+        finished = counts["done"] + counts["failed"]
+        self.progress.update(
+            self._overall,
+            completed=finished,
+            total=max(1, len(snapshot.runs)),
+            rate=f"{format_steps(snapshot.throughput)} steps/s",
+            eta=format_duration(snapshot.eta_s),
+            description="runs done" + (f" ({counts['failed']} failed)" if counts["failed"] else ""),
+        )
+        for run in snapshot.runs:
+            if run.status != "running" and run.id not in self._per_run:
+                continue
+            if run.id not in self._per_run:
+                label = f"run {run.id} {run.algorithm} {run.noise} seed {run.seed}"
+                self._per_run[run.id] = self.progress.add_task(
+                    label, total=run.total_env_steps, rate="", eta="-"
+                )
+            done = run.total_env_steps if run.status == "done" else run.env_steps_done
+            self.progress.update(
+                self._per_run[run.id],
+                completed=done,
+                total=run.total_env_steps,
+                rate="" if run.steps_per_second is None
+                else f"{format_steps(run.steps_per_second)} steps/s",
+                eta=format_duration(run.eta_s),
+            )
