@@ -129,9 +129,11 @@ def _stdout_to_stderr() -> Iterator[None]:
 
 
 def _console() -> Any:
+    """A rich console; 160 columns wide when writing to a file or pipe (tables stay whole)."""
     from rich.console import Console
 
-    return Console()
+    console = Console()
+    return console if console.is_terminal else Console(width=160)
 
 
 @app.command()

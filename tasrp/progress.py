@@ -176,12 +176,16 @@ def runs_table(runs: tuple[RunProgress, ...] | list[RunProgress], title: str = "
     from rich.table import Table
 
     table = Table(title=title)
-    for column in ("id", "algorithm", "scenario", "noise", "seed", "status", "attempts",
-                   "env steps", "steps/s", "ETA", "worker"):
-        table.add_column(column, justify="right" if column in ("id", "seed", "steps/s") else "left")
+    table.add_column("id", justify="right", no_wrap=True)
+    table.add_column("algorithm layouts noise seed", no_wrap=True)
+    for column in ("status", "tries", "env steps", "steps/s", "ETA"):
+        table.add_column(column, no_wrap=True)
+    table.add_column("worker", overflow="fold")
     for run in runs:
         table.add_row(
-            str(run.id), run.algorithm, run.scenario, run.noise, str(run.seed), run.status,
+            str(run.id),
+            f"{run.algorithm} {run.scenario} {run.noise} s{run.seed}",
+            run.status,
             f"{run.attempts}/{run.max_attempts}",
             f"{format_steps(run.env_steps_done)}/{format_steps(run.total_env_steps)}",
             "-" if run.steps_per_second is None else format_steps(run.steps_per_second),
