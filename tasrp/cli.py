@@ -591,10 +591,14 @@ def db_current(db: DbOption = "tasrp.db", as_json: JsonOption = False) -> None:
 
 
 def register_subcommands(main: typer.Typer) -> None:
-    """Attach the sub-apps owned by other modules (`env`; later `report`, `check`).
+    """Attach the sub-apps owned by other modules: `env` (later `report`, `check`).
 
     Each is added as `main.add_typer(<module>.<name>_app, name="<name>")`.
     """
+    with _stdout_to_stderr():
+        from tasrp.env.cli import env_app
+
+    main.add_typer(env_app, name="env")
 
 
 register_subcommands(app)
