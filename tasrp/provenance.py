@@ -75,7 +75,7 @@ def git_state() -> tuple[str | None, bool | None]:
     if commit is not None:
         changes = _git("status", "--porcelain", "--", *_CODE_PATHS)
         return commit.strip(), None if changes is None else bool(changes.strip())
-    dirty = os.environ.get("TASRP_GIT_DIRTY")
+    dirty = os.environ.get("TASRP_GIT_DIRTY") or None  # empty: not recorded at build time
     return os.environ.get("TASRP_GIT_COMMIT") or None, None if dirty is None else dirty == "1"
 
 

@@ -241,8 +241,10 @@ def test_provenance_without_git_reads_the_image_build_variables(monkeypatch, tmp
     monkeypatch.setenv("TASRP_GIT_COMMIT", "abc123")
     monkeypatch.setenv("TASRP_GIT_DIRTY", "1")
     assert git_state() == ("abc123", True)
-    monkeypatch.delenv("TASRP_GIT_COMMIT")
-    monkeypatch.delenv("TASRP_GIT_DIRTY")
+    monkeypatch.setenv("TASRP_GIT_DIRTY", "0")
+    assert git_state() == ("abc123", False)
+    monkeypatch.setenv("TASRP_GIT_COMMIT", "")  # build args left empty
+    monkeypatch.setenv("TASRP_GIT_DIRTY", "")
     assert git_state() == (None, None)
 
 
