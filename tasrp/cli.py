@@ -346,7 +346,7 @@ def worker(
         _fail(str(err))
     except KeyError:
         _fail(f"no experiment named {experiment!r}", EXIT_BAD_INPUT)
-    outcome = {k: v for k, v in vars(summary).items()}
+    outcome = vars(summary)
     if as_json:
         _print_json({"worker_id": options.worker_id, **outcome})
     else:

@@ -126,8 +126,7 @@ def import_ray() -> Any:
 
 def _ray_task(options: WorkerOptions) -> dict[str, list[int]]:
     """Body of one Ray task: a worker that claims exactly `options.run_id`."""
-    summary = run_worker(options)
-    return {k: list(v) for k, v in vars(summary).items()}
+    return vars(run_worker(options))
 
 
 def run_with_ray(

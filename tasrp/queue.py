@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from sqlalchemy import delete, func, insert, select, update
+from sqlalchemy import ColumnElement, delete, func, insert, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -149,7 +149,8 @@ def experiment_id(db: Database, name: str) -> int:
     return found
 
 
-def _owned(lease: Lease):  # noqa: ANN202 - a SQL boolean clause
+def _owned(lease: Lease) -> ColumnElement[bool]:
+    """The lease's (run, worker, attempt) still holds the run."""
     return (
         (Run.id == lease.run_id)
         & (Run.worker_id == lease.worker_id)

@@ -20,6 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from tasrp import provenance
 from tasrp.config import RunConfig
 from tasrp.grid import config_from_json
 from tasrp.jobs import EvaluationRow, JobStopped, LeaseLost
@@ -191,8 +192,6 @@ def execute_claimed(
         fail_run(db, lease, f"cannot rebuild the run config: {err}", 0.0, permanent=True)
         return "failed"
     try:
-        from tasrp import provenance
-
         record_provenance(db, lease, provenance.capture(options.capture_device).as_columns())
         checkpoint_dir = Path(options.checkpoints) / lease.config_hash
         checkpoint_dir.mkdir(parents=True, exist_ok=True)
