@@ -327,6 +327,7 @@ def worker(
         )
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    logging.getLogger("alembic").setLevel(logging.WARNING)  # its per-open INFO lines are noise
     _open(db).close()  # bad input (missing file, schema) exits here with its code
     options = WorkerOptions(
         db=db,

@@ -215,7 +215,7 @@ class LiveProgress:
             console=console,
             transient=False,
         )
-        self._overall = self.progress.add_task("runs done", total=1, rate="", eta="-")
+        self._overall = self.progress.add_task("runs finished", total=1, rate="", eta="-")
         self._per_run: dict[int, Any] = {}
 
     def __enter__(self) -> LiveProgress:
@@ -234,7 +234,8 @@ class LiveProgress:
             total=max(1, len(snapshot.runs)),
             rate=f"{format_steps(snapshot.throughput)} steps/s",
             eta=format_duration(snapshot.eta_s),
-            description="runs done" + (f" ({counts['failed']} failed)" if counts["failed"] else ""),
+            description="runs finished"
+            + (f" ({counts['failed']} failed)" if counts["failed"] else ""),
         )
         for run in snapshot.runs:
             if run.status != "running" and run.id not in self._per_run:

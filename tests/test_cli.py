@@ -192,6 +192,6 @@ def test_live_progress_draws_a_bar_per_running_run(results_db):
     with LiveProgress(console) as live:
         live.update(snapshot)
     text = console.file.getvalue()
-    assert "runs done" in text and "1/3" in text
+    assert "runs finished" in text and "1/3" in text
     assert "run 2 mappo clean seed 1" in text and "384/1152" in text
     assert "run 3" not in text  # queued runs get a bar once they start
