@@ -130,7 +130,7 @@ class PursuitEnv(PipelineEnv):
             pipeline_state=pipeline_state,
             obs=obs,
             reward=jnp.zeros(NUM_UAVS),
-            done=jnp.asarray(0.0),
+            done=jnp.zeros(()),  # strong float32, as step returns: no retrace
             metrics={},
             info=info,
         )
