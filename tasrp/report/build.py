@@ -1,0 +1,419 @@
+"""`build_report`: the requested tables and figures, rebuilt from the database alone.
+
+Each table is written as Markdown, LaTeX, CSV (and a JSON sidecar), each figure as PNG
+and PDF, into one folder (`reports/` by default). The folder's `index.json` remembers, per
+item, the database, runs, commits, devices and gaps of the build that last wrote it, so
+`README.md` (regenerated from it every time) names every file present even after a
+partial rebuild (`tasrp report --table ablation`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Callable, Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from tasrp.env.params import SCENARIOS
+from tasrp.report import figures as fg
+from tasrp.report import paper_values as pv
+from tasrp.report import tables as tb
+from tasrp.report.data import (
+    ReportData,
+    builder_evaluations,
+    load_report_data,
+    pick_trajectories,
+    training_scenarios,
+)
+
+# Command-line names -> builder output names, in the paper's order.
+TABLE_NAMES = {
+    "summary": "table2",
+    "main": "table6",
+    "ci": "table7",
+    "time": "table8",
+    "noise": "table9",
+    "ablation": "table10",
+}
+FIGURE_NAMES = {
+    "success": "figure3",
+    "crash": "figure4",
+    "collisions": "figure5",
+    "tradeoff": "figure6",
+    "layouts": "figure7",
+    "trajectories": "figure8",
+    "ablation-curves": "figure9",
+    "ablation-tradeoff": "figure10",
+}
+INDEX_FILE = "index.json"
+README_FILE = "README.md"
+TRAJECTORY_PREFERENCE = (*pv.MAIN_ALGORITHMS, *pv.ABLATION_ALGORITHMS[1:])
+
+
+class ReportRequestError(ValueError):
+    """The request cannot be built as asked (unknown names, nothing asked, ambiguous data)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class BuildOptions:
+    training_scenario: str
+    bootstrap_reps: int
+    dpi: int
+
+
+# --------------------------------------------------------------------------- requests
+
+
+def _check_names(requested: Sequence[str], allowed: dict[str, str], what: str) -> list[str]:
+    unknown = [name for name in requested if name not in allowed]
+    if unknown:
+        raise ReportRequestError(
+            f"unknown {what} {', '.join(repr(n) for n in unknown)}; allowed: "
+            f"{', '.join(allowed)}"
+        )
+    return list(dict.fromkeys(requested))
+
+
+def resolve_request(
+    tables: Sequence[str], figures: Sequence[str], all: bool
+) -> tuple[list[str], list[str]]:
+    """The table and figure names to build (command-line names, validated, in order)."""
+    tables = _check_names(tables, TABLE_NAMES, "table")
+    figures = _check_names(figures, FIGURE_NAMES, "figure")
+    if all:
+        return list(TABLE_NAMES), list(FIGURE_NAMES)
+    if not tables and not figures:
+        raise ReportRequestError("nothing to build: give --table NAME, --figure NAME or --all")
+    return tables, figures
+
+
+def resolve_training_scenario(runs: pd.DataFrame, requested: str | None) -> str:
+    """The training layout distribution to report: `requested`, or the only one the done
+    runs use (`mixed` when there are none); several without a choice is an error."""
+    if requested is not None:
+        if requested not in SCENARIOS:
+            raise ReportRequestError(
+                f"training scenario {requested!r}; allowed: {', '.join(SCENARIOS)}"
+            )
+        return requested
+    present = training_scenarios(runs)
+    if len(present) > 1:
+        raise ReportRequestError(
+            f"the done runs were trained on several layout distributions ({', '.join(present)}); "
+            "choose one with --training-scenario"
+        )
+    return present[0] if present else "mixed"
+
+
+# --------------------------------------------------------------------------- building
+
+
+def build_report(
+    db_url: str,
+    out_dir: str | Path = "reports",
+    tables: Sequence[str] = (),
+    figures: Sequence[str] = (),
+    all: bool = False,
+    *,
+    training_scenario: str | None = None,
+    artifact_root: str | Path | None = None,
+    bootstrap_reps: int = 2000,
+    dpi: int = 150,
+) -> list[Path]:
+    """Build the requested tables (TABLE_NAMES keys) and figures (FIGURE_NAMES keys) from
+    the database at `db_url` into `out_dir`, then rewrite `out_dir/README.md`.
+
+    Returns every path written. Raises ReportRequestError for a bad request and the
+    store's DatabaseMissingError / SchemaError for a database that cannot be read.
+    """
+    table_names, figure_names = resolve_request(tables, figures, all)
+    data = load_report_data(db_url, artifact_root)
+    scenario = resolve_training_scenario(data.runs, training_scenario)
+    options = BuildOptions(scenario, bootstrap_reps, dpi)
+    used = data.for_training_scenario(scenario)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    built = datetime.now(UTC).isoformat(timespec="seconds")
+    written: list[Path] = []
+    items: dict[str, dict[str, Any]] = {}
+    for request in table_names:
+        table = build_table(request, used, options)
+        paths = list(tb.write_table(table, out, table.name).values())
+        items[table.name] = _table_item(request, table, used, paths, data.database, built, scenario)
+        written += paths
+    for request in figure_names:
+        figure = build_figure(request, used, options)
+        paths = list(fg.write_figure(figure, out, figure.name, dpi=dpi).values())
+        items[figure.name] = _figure_item(
+            request, figure, used, paths, data.database, built, scenario
+        )
+        written += paths
+    last_build = _last_build(data, used, built, scenario)
+    written += write_index(out, items, last_build)
+    return written
+
+
+def build_table(request: str, data: ReportData, options: BuildOptions) -> tb.ReportTable:
+    """One table (a TABLE_NAMES key) from data already restricted to one training scenario."""
+    evaluations = builder_evaluations(data.evaluations)
+    runs = data.done_runs
+    scenario = options.training_scenario
+    boot = {"bootstrap_reps": options.bootstrap_reps}
+    builders: dict[str, Callable[[], tb.ReportTable]] = {
+        "summary": lambda: tb.build_table2(evaluations, runs, scenario),
+        "main": lambda: tb.build_table6(evaluations, runs, scenario, **boot),
+        "ci": lambda: tb.build_table7(evaluations, runs, scenario),
+        "time": lambda: tb.build_table8(runs, scenario),
+        "noise": lambda: tb.build_table9(evaluations, runs, scenario, **boot),
+        "ablation": lambda: tb.build_table10(evaluations, runs, scenario, **boot),
+    }
+    return builders[request]()
+
+
+def build_figure(request: str, data: ReportData, options: BuildOptions) -> fg.ReportFigure:
+    """One figure (a FIGURE_NAMES key) from data already restricted to one training scenario."""
+    evaluations = builder_evaluations(data.evaluations)
+    # The paper's training curves are of clean runs; noisy runs would be averaged in.
+    curves = data.curves[data.curves["noise"] == "clean"]
+    scenario = options.training_scenario
+    builders: dict[str, Callable[[], fg.ReportFigure]] = {
+        "success": lambda: fg.build_figure3(curves, training_scenario=scenario),
+        "crash": lambda: fg.build_figure4(curves, training_scenario=scenario),
+        "collisions": lambda: fg.build_figure5(curves, training_scenario=scenario),
+        "tradeoff": lambda: fg.build_figure6(evaluations),
+        "layouts": lambda: _episode_figure(data, fg.build_figure7, "layout"),
+        "trajectories": lambda: _episode_figure(data, fg.build_figure8, "trajectory"),
+        "ablation-curves": lambda: fg.build_figure9(
+            curves, evaluations, training_scenario=scenario
+        ),
+        "ablation-tradeoff": lambda: fg.build_figure10(evaluations),
+    }
+    return builders[request]()
+
+
+def _episode_figure(
+    data: ReportData, builder: Callable[[list], fg.ReportFigure], view: str
+) -> fg.ReportFigure:
+    """Figure 7 or 8 from one recorded clean episode per validation scenario (TASRP's
+    where it has one), naming the runs drawn and the scenarios without an episode."""
+    chosen = pick_trajectories(data.trajectories, TRAJECTORY_PREFERENCE)
+    figure = builder([getattr(record, view) for record in chosen.values()])
+    drawn = "; ".join(
+        f"{s}: run {r.run_id} ({r.algorithm}, seed {r.seed})" for s, r in chosen.items()
+    )
+    absent = [s for s in pv.SCENARIO_ORDER if s not in chosen]
+    caption = figure.caption + (f" Episodes recorded by {drawn}." if drawn else "")
+    return dataclasses.replace(
+        figure,
+        caption=caption,
+        missing=tuple(f"trajectory:{s}" for s in absent),
+        run_ids=tuple(sorted({str(r.run_id) for r in chosen.values()})),
+    )
+
+
+# --------------------------------------------------------------------------- provenance
+
+
+def _runs_for(data: ReportData, run_ids: Sequence[Any]) -> pd.DataFrame:
+    wanted = {str(r) for r in run_ids}
+    runs = data.done_runs
+    return runs[runs["run_id"].astype(str).isin(wanted)]
+
+
+def commit_labels(runs: pd.DataFrame) -> list[str]:
+    """Each git commit of `runs`, marked `(dirty)` when any of its runs had local changes."""
+    labels = []
+    for commit, group in runs.dropna(subset=["git_commit"]).groupby("git_commit"):
+        dirty = bool(group["git_dirty"].fillna(False).astype(bool).any())
+        labels.append(f"{commit} (dirty)" if dirty else str(commit))
+    return sorted(labels)
+
+
+def _provenance(runs: pd.DataFrame) -> dict[str, list[str]]:
+    return {
+        "runs": [str(r) for r in sorted(runs["run_id"])],
+        "commits": commit_labels(runs),
+        "devices": sorted(str(d) for d in runs["device_name"].dropna().unique()),
+    }
+
+
+def _base_item(
+    kind: str, request: str, name: str, caption: str, paths: Sequence[Path], database: str,
+    built: str, scenario: str,
+) -> dict[str, Any]:
+    return {
+        "kind": kind,
+        "request": request,
+        "name": name,
+        "caption": caption,
+        "files": [path.name for path in paths],
+        "database": database,
+        "built": built,
+        "training_scenario": scenario,
+    }
+
+
+def _table_item(
+    request: str, table: tb.ReportTable, data: ReportData, paths: Sequence[Path],
+    database: str, built: str, scenario: str,
+) -> dict[str, Any]:
+    item = _base_item("table", request, table.name, table.caption, paths, database, built,
+                      scenario)
+    item.update(_provenance(_runs_for(data, table.provenance.run_ids)))
+    item["missing"] = [cell.describe() for cell in table.missing]
+    return item
+
+
+def describe_figure_gap(gap: str) -> str:
+    """A figure's `algorithm:metric` (or `trajectory:scenario`) gap as a sentence naming
+    the grid that fills it (figures use clean runs)."""
+    subject, _, what = gap.partition(":")
+    if subject == "trajectory":
+        return (
+            f"{tb.MISSING}: no trajectory artifact of a done clean run on the {what} scenario; "
+            f"fill with {tb.GRID_FILES['main']}"
+        )
+    return (
+        f"{tb.MISSING}: algorithm={subject} series={what} (no data from done clean runs); "
+        f"fill with {tb.grid_for(subject, 'clean')}"
+    )
+
+
+def _figure_item(
+    request: str, figure: fg.ReportFigure, data: ReportData, paths: Sequence[Path],
+    database: str, built: str, scenario: str,
+) -> dict[str, Any]:
+    item = _base_item("figure", request, figure.name, figure.caption, paths, database, built,
+                      scenario)
+    item.update(_provenance(_runs_for(data, figure.run_ids)))
+    item["missing"] = [describe_figure_gap(gap) for gap in figure.missing]
+    return item
+
+
+def _unfinished_line(run: Any, database: str) -> str:
+    where = f"experiment {run.experiments} ({run.spec_paths})" if run.experiments else "no grid"
+    identity = f"run {run.run_id} ({run.algorithm}, {run.scenario}, {run.noise}, seed {run.seed})"
+    grid = run.spec_paths.split(", ")[0] if run.spec_paths else "GRID"
+    if run.status == "failed":
+        error = (run.error or "no error text").strip().splitlines()
+        reason = error[-1] if error else "no error text"
+        action = f"requeue with `tasrp run {grid} --db {database} --retry-failed`"
+        return f"{identity}: failed ({reason}); {where}; {action}"
+    action = f"finish with `tasrp run {grid} --db {database}` or `tasrp worker --db {database}`"
+    return f"{identity}: {run.status}; {where}; {action}"
+
+
+def _last_build(data: ReportData, used: ReportData, built: str, scenario: str) -> dict[str, Any]:
+    done = data.done_runs
+    elsewhere = done[done["scenario"] != scenario]
+    return {
+        "database": data.database,
+        "built": built,
+        "training_scenario": scenario,
+        "done_runs": len(used.done_runs),
+        "unfinished": [
+            _unfinished_line(run, data.database) for run in data.unfinished.itertuples()
+        ],
+        "other_training_scenarios": [
+            f"run {r.run_id} ({r.algorithm}, trained on {r.scenario})"
+            for r in elsewhere.itertuples()
+        ],
+        "trajectory_problems": list(data.trajectory_problems),
+    }
+
+
+# --------------------------------------------------------------------------- index and README
+
+
+def _read_index(path: Path) -> dict[str, Any]:
+    try:
+        index = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {"items": {}}  # absent or unreadable: the index is rebuilt from this build
+    return index if isinstance(index.get("items"), dict) else {"items": {}}
+
+
+def _item_order(name: str) -> tuple[int, int]:
+    kind = 0 if name.startswith("table") else 1
+    digits = "".join(ch for ch in name if ch.isdigit())
+    return kind, int(digits or 0)
+
+
+def write_index(
+    out: Path, items: dict[str, dict[str, Any]], last_build: dict[str, Any]
+) -> list[Path]:
+    """Merge this build's items into `out/index.json` and regenerate `out/README.md`.
+
+    Items whose files are all gone from `out` are dropped. Returns both paths.
+    """
+    index_path = out / INDEX_FILE
+    index = _read_index(index_path)
+    merged = {**index["items"], **items}
+    merged = {
+        name: item
+        for name, item in merged.items()
+        if any((out / f).exists() for f in item.get("files", []))
+    }
+    ordered = dict(sorted(merged.items(), key=lambda kv: _item_order(kv[0])))
+    index = {"items": ordered, "last_build": last_build}
+    index_path.write_text(json.dumps(index, indent=2) + "\n", encoding="utf-8")
+    readme = out / README_FILE
+    readme.write_text(render_readme(index), encoding="utf-8")
+    return [index_path, readme]
+
+
+def _listing(values: Sequence[str]) -> str:
+    return ", ".join(values) if values else "none"
+
+
+def render_readme(index: dict[str, Any]) -> str:
+    """The folder's README: every item with its files, database, provenance and gaps."""
+    last = index["last_build"]
+    lines = [
+        "# Reports",
+        "",
+        "Generated by `tasrp report` from the results database alone; do not edit. "
+        "Rebuild everything with `tasrp report --all --db URL`.",
+        "",
+        f"Last build: {last['built']} from `{last['database']}` (training layouts: "
+        f"{last['training_scenario']}; {last['done_runs']} done runs used).",
+        "",
+        "| item | caption | files |",
+        "|---|---|---|",
+    ]
+    for name, item in index["items"].items():
+        caption = item["caption"].replace("|", "\\|")
+        lines.append(f"| {name} (`{item['request']}`) | {caption} | {', '.join(item['files'])} |")
+    lines.append("")
+    for name, item in index["items"].items():
+        lines += [
+            f"## {name}",
+            "",
+            f"- Files: {', '.join(item['files'])}",
+            f"- Database: `{item['database']}`, built {item['built']}, training layouts "
+            f"{item['training_scenario']}",
+            f"- Runs ({len(item['runs'])}): {_listing(item['runs'])}",
+            f"- Commits: {_listing(item['commits'])}",
+            f"- Devices: {_listing(item['devices'])}",
+            f"- Missing ({len(item['missing'])}):" + ("" if item["missing"] else " nothing"),
+        ]
+        lines += [f"  - {gap}" for gap in item["missing"]]
+        lines.append("")
+    lines += ["## Runs that are not results", ""]
+    lines.append(
+        "Only runs with status `done` count. Runs of the database of the last build that "
+        "are not done:"
+    )
+    lines.append("")
+    lines += [f"- {line}" for line in last["unfinished"]] or ["- none"]
+    if last["other_training_scenarios"]:
+        lines += ["", "Done runs trained on other layout distributions (not used):", ""]
+        lines += [f"- {line}" for line in last["other_training_scenarios"]]
+    if last["trajectory_problems"]:
+        lines += ["", "Trajectory artifacts that could not be drawn:", ""]
+        lines += [f"- {line}" for line in last["trajectory_problems"]]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,376 @@
+"""Reading the results database into the report's input frames (docs/reports.md).
+
+Only runs whose status is `done` count as results: the rows of a queued, running or
+failed run may be partial, so they are left out of the evaluation, curve and trajectory
+frames and listed in `ReportData.unfinished` instead. The database is opened through the
+store (`tasrp.store.open_database`), read-only and without migrating it.
+
+Frames (one row per ...):
+
+- runs (run): `run_id, algorithm, scenario` (training layout distribution), `noise, seed,
+  status, git_commit, git_dirty, device_name, wall_time_s, throughput` (the store's
+  `steps_per_second`), `env_steps_done, total_env_steps, config_hash, error,
+  experiments` (names, comma-separated), `spec_paths` (their grid files);
+- evaluations (run, validation scenario, round): `run_id, algorithm, scenario` (training),
+  `noise, seed, eval_scenario, round, instances`, the four paper metrics, the optional
+  `time_to_first_capture, captured_share, mean_return, mean_cost`. The table and figure
+  builders call the validation scenario `scenario`: `builder_evaluations` renames;
+- curves (run, env step, metric): `run_id, algorithm, scenario, noise, seed, env_step,
+  metric, value`; points stored as NULL (the job reported NaN) are dropped;
+- trajectories: one `TrajectoryRecord` per readable `trajectory` artifact (an `.npz`),
+  with the `LayoutView` / `TrajectoryView` of Figures 7 and 8.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from sqlalchemy import select
+
+from tasrp.config import VALIDATION_SCENARIOS
+from tasrp.env.params import EnvParams
+from tasrp.report.figures import LayoutView, TrajectoryView
+from tasrp.results import file_sha256
+from tasrp.store.database import Database, open_database
+from tasrp.store.schema import Artifact, Curve, Evaluation, Experiment, ExperimentRun, Run
+
+DONE = "done"
+TRAJECTORY_KIND = "trajectory"
+# Arrays every trajectory artifact must hold: UAV positions [T, 2, 3], target [T, 3],
+# obstacles [M, 5] (x, y, radius, height, active), all in metres.
+TRAJECTORY_KEYS = ("uav", "target", "obstacles")
+
+RUN_FRAME_COLUMNS = (
+    "run_id", "algorithm", "scenario", "noise", "seed", "status", "git_commit", "git_dirty",
+    "device_name", "wall_time_s", "throughput", "env_steps_done", "total_env_steps",
+    "config_hash", "error", "experiments", "spec_paths",
+)
+EVALUATION_METRICS = (
+    "success_rate", "obstacle_crash_rate", "boundary_crash_rate", "inter_uav_collisions",
+    "time_to_first_capture", "captured_share", "mean_return", "mean_cost",
+)
+EVALUATION_FRAME_COLUMNS = (
+    "run_id", "algorithm", "scenario", "noise", "seed", "eval_scenario", "round", "instances",
+    *EVALUATION_METRICS,
+)
+CURVE_FRAME_COLUMNS = (
+    "run_id", "algorithm", "scenario", "noise", "seed", "env_step", "metric", "value",
+)
+_RUN_IDENTITY = ("algorithm", "scenario", "noise", "seed")
+
+
+class TrajectoryFileError(ValueError):
+    """A trajectory artifact cannot be drawn: unreadable, changed, or lacking arrays."""
+
+
+@dataclass(frozen=True)
+class TrajectoryRecord:
+    """One recorded evaluation episode of a finished run (Figures 7 and 8)."""
+
+    run_id: int
+    algorithm: str
+    scenario: str  # training layout distribution
+    noise: str
+    seed: int
+    eval_scenario: str
+    path: Path
+    layout: LayoutView
+    trajectory: TrajectoryView
+
+
+@dataclass(frozen=True)
+class ReportData:
+    """Everything a report is built from, read from one database."""
+
+    database: str  # the URL, password redacted
+    runs: pd.DataFrame  # every run, any status
+    evaluations: pd.DataFrame  # done runs only
+    curves: pd.DataFrame  # done runs only
+    trajectories: tuple[TrajectoryRecord, ...]
+    trajectory_problems: tuple[str, ...]  # artifacts of done runs that could not be read
+
+    @property
+    def done_runs(self) -> pd.DataFrame:
+        return self.runs[self.runs["status"] == DONE]
+
+    @property
+    def unfinished(self) -> pd.DataFrame:
+        """Runs that are not results (queued, running, failed)."""
+        return self.runs[self.runs["status"] != DONE]
+
+    def for_training_scenario(self, training_scenario: str) -> ReportData:
+        """The same data restricted to runs trained on `training_scenario` (every status)."""
+        keep = set(self.runs.loc[self.runs["scenario"] == training_scenario, "run_id"])
+        return replace(
+            self,
+            runs=self.runs[self.runs["run_id"].isin(keep)],
+            evaluations=self.evaluations[self.evaluations["run_id"].isin(keep)],
+            curves=self.curves[self.curves["run_id"].isin(keep)],
+            trajectories=tuple(t for t in self.trajectories if t.run_id in keep),
+        )
+
+
+# --------------------------------------------------------------------------- reading
+
+
+def open_results(db_url: str) -> Database:
+    """Open an existing database for reading: no file is created and no schema migrated.
+
+    Raises `tasrp.store.DatabaseMissingError` for a missing SQLite file and
+    `tasrp.store.SchemaError` for a schema this tasrp cannot read.
+    """
+    return open_database(db_url, upgrade=False, must_exist=True)
+
+
+def load_report_data(db_url: str, artifact_root: str | Path | None = None) -> ReportData:
+    """Read every frame from the database at `db_url` (a SQLAlchemy URL or SQLite path).
+
+    Relative artifact paths are resolved against `artifact_root` (default: the current
+    directory, i.e. the project root `tasrp` runs from); the store records absolute ones.
+    """
+    database = open_results(db_url)
+    try:
+        runs = read_runs(database)
+        evaluations = read_evaluations(database)
+        curves = read_curves(database)
+        trajectories, problems = read_trajectories(database, runs, artifact_root)
+    finally:
+        database.close()
+    return ReportData(database.url, runs, evaluations, curves, trajectories, problems)
+
+
+def read_runs(db: Database) -> pd.DataFrame:
+    """Every run with its status and provenance: `[runs, RUN_FRAME_COLUMNS]`, by run id."""
+    membership = select(ExperimentRun.run_id, Experiment.name, Experiment.spec_path).join(
+        Experiment, Experiment.id == ExperimentRun.experiment_id
+    )
+    with db.session(write=False) as session:
+        runs = session.scalars(select(Run).order_by(Run.id)).all()
+        members = session.execute(membership.order_by(Experiment.name)).all()
+    names: dict[int, list[str]] = {}
+    specs: dict[int, list[str]] = {}
+    for run_id, name, spec_path in members:
+        names.setdefault(run_id, []).append(name)
+        specs.setdefault(run_id, []).append(spec_path)
+    rows = [
+        {
+            "run_id": run.id,
+            "algorithm": run.algorithm,
+            "scenario": run.scenario,
+            "noise": run.noise,
+            "seed": run.seed,
+            "status": run.status,
+            "git_commit": run.git_commit,
+            "git_dirty": run.git_dirty,
+            "device_name": run.device_name,
+            "wall_time_s": float(run.wall_time_s),
+            "throughput": np.nan if run.steps_per_second is None else run.steps_per_second,
+            "env_steps_done": int(run.env_steps_done),
+            "total_env_steps": int(run.total_env_steps),
+            "config_hash": run.config_hash,
+            "error": run.error,
+            "experiments": ", ".join(names.get(run.id, [])),
+            "spec_paths": ", ".join(dict.fromkeys(specs.get(run.id, []))),
+        }
+        for run in runs
+    ]
+    return pd.DataFrame(rows, columns=list(RUN_FRAME_COLUMNS))
+
+
+def read_evaluations(db: Database) -> pd.DataFrame:
+    """Evaluation rounds of done runs joined with the run's identity:
+    `[rounds, EVALUATION_FRAME_COLUMNS]`, ordered by run, validation scenario, round."""
+    identity = [getattr(Run, c) for c in _RUN_IDENTITY]
+    metrics = [getattr(Evaluation, c) for c in EVALUATION_METRICS]
+    query = (
+        select(Run.id, *identity, Evaluation.scenario, Evaluation.round, Evaluation.instances,
+               *metrics)
+        .join(Evaluation, Evaluation.run_id == Run.id)
+        .where(Run.status == DONE)
+        .order_by(Run.id, Evaluation.scenario, Evaluation.round)
+    )
+    with db.session(write=False) as session:
+        rows = session.execute(query).all()
+    frame = pd.DataFrame([tuple(r) for r in rows], columns=list(EVALUATION_FRAME_COLUMNS))
+    # None (undefined, e.g. no capture in a round) becomes NaN so that means skip it.
+    optional = [c for c in EVALUATION_METRICS if c != "inter_uav_collisions"]
+    frame[optional] = frame[optional].astype(float)
+    return frame
+
+
+def read_curves(db: Database) -> pd.DataFrame:
+    """Training-curve points of done runs: `[points, CURVE_FRAME_COLUMNS]`; NULL values
+    (NaN reported by the job, e.g. a window without finished episodes) are dropped."""
+    identity = [getattr(Run, c) for c in _RUN_IDENTITY]
+    query = (
+        select(Run.id, *identity, Curve.env_step, Curve.metric, Curve.value)
+        .join(Curve, Curve.run_id == Run.id)
+        .where(Run.status == DONE, Curve.value.is_not(None))
+        .order_by(Run.id, Curve.metric, Curve.env_step)
+    )
+    with db.session(write=False) as session:
+        rows = session.execute(query).all()
+    frame = pd.DataFrame([tuple(r) for r in rows], columns=list(CURVE_FRAME_COLUMNS))
+    frame["value"] = frame["value"].astype(float)
+    return frame
+
+
+def read_trajectories(
+    db: Database, runs: pd.DataFrame, artifact_root: str | Path | None = None
+) -> tuple[tuple[TrajectoryRecord, ...], tuple[str, ...]]:
+    """Load the `trajectory` artifacts of done runs.
+
+    Returns (records, problems): an artifact that is missing on disk, differs from its
+    recorded sha256, or lacks arrays is not drawn; its problem names the run and path.
+    """
+    root = Path.cwd() if artifact_root is None else Path(artifact_root)
+    query = (
+        select(Artifact.run_id, Artifact.path, Artifact.sha256, Run.config_json)
+        .join(Run, Run.id == Artifact.run_id)
+        .where(Artifact.kind == TRAJECTORY_KIND, Run.status == DONE)
+        .order_by(Artifact.run_id, Artifact.path)
+    )
+    with db.session(write=False) as session:
+        artifacts = session.execute(query).all()
+    by_id = runs.set_index("run_id")
+    records, problems = [], []
+    for run_id, stored_path, sha256, config_json in artifacts:
+        path = Path(stored_path)
+        path = path if path.is_absolute() else root / path
+        run = by_id.loc[run_id]
+        try:
+            arrays = load_trajectory_file(path, sha256)
+        except TrajectoryFileError as err:
+            problems.append(f"run {run_id}: {err}")
+            continue
+        records.append(
+            _trajectory_record(run_id, run, path, arrays, arena_from_config(config_json))
+        )
+    return tuple(records), tuple(problems)
+
+
+def arena_from_config(config_json: str) -> tuple[float, float]:
+    """(arena radius, arena height z_max) in m from a run's stored config JSON."""
+    env = json.loads(config_json).get("env", {})
+    defaults = EnvParams()
+    return (
+        float(env.get("arena_radius", defaults.arena_radius)),
+        float(env.get("z_max", defaults.z_max)),
+    )
+
+
+def load_trajectory_file(path: Path, sha256: str | None = None) -> dict[str, Any]:
+    """The arrays of one trajectory `.npz`, checked against its recorded sha256.
+
+    Returns `uav [T, 2, 3]`, `target [T, 3]`, `obstacles [M, 5]` as float arrays and
+    `eval_scenario` (the validation scenario, from a `scenario` entry of the file).
+    Raises TrajectoryFileError naming the file and every missing or malformed entry.
+    """
+    if not path.is_file():
+        raise TrajectoryFileError(f"{path}: file not found")
+    if sha256 is not None and file_sha256(path) != sha256:
+        raise TrajectoryFileError(f"{path}: sha256 differs from the one recorded with the run")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            stored = {key: npz[key] for key in npz.files}
+    except (OSError, ValueError) as err:
+        raise TrajectoryFileError(f"{path}: not a readable .npz ({err})") from None
+    required = (*TRAJECTORY_KEYS, "scenario")
+    absent = [key for key in required if key not in stored]
+    if absent:
+        raise TrajectoryFileError(
+            f"{path}: missing keys {absent}; found {sorted(stored)}; a trajectory artifact "
+            f"needs {list(required)}"
+        )
+    arrays = {key: np.asarray(stored[key], dtype=float) for key in TRAJECTORY_KEYS}
+    expected = {"uav": "[T, 2, 3]", "target": "[T, 3]", "obstacles": "[M, 5]"}
+    shapes_ok = {
+        "uav": arrays["uav"].ndim == 3 and arrays["uav"].shape[1:] == (2, 3),
+        "target": arrays["target"].ndim == 2 and arrays["target"].shape[1] == 3,
+        "obstacles": arrays["obstacles"].ndim == 2 and arrays["obstacles"].shape[1] == 5,
+    }
+    bad = [f"{k} {arrays[k].shape} (want {expected[k]})" for k, ok in shapes_ok.items() if not ok]
+    if arrays["uav"].shape[0] != arrays["target"].shape[0]:
+        bad.append(f"uav and target lengths differ ({arrays['uav'].shape[0]} vs "
+                   f"{arrays['target'].shape[0]})")
+    if not arrays["uav"].shape[0]:
+        bad.append("no time steps")
+    scenario = str(np.asarray(stored["scenario"]).item())
+    if scenario not in VALIDATION_SCENARIOS:
+        bad.append(f"scenario {scenario!r} (want one of {list(VALIDATION_SCENARIOS)})")
+    if bad:
+        raise TrajectoryFileError(f"{path}: malformed entries: {'; '.join(bad)}")
+    return {**arrays, "eval_scenario": scenario}
+
+
+def _trajectory_record(
+    run_id: int, run: pd.Series, path: Path, arrays: dict[str, Any], arena: tuple[float, float]
+) -> TrajectoryRecord:
+    radius, height = arena
+    scenario = arrays["eval_scenario"]
+    layout = LayoutView(
+        scenario=scenario,
+        obstacles=arrays["obstacles"],
+        arena_radius=radius,
+        uav_starts=arrays["uav"][0],
+        target_start=arrays["target"][0],
+    )
+    trajectory = TrajectoryView(
+        scenario=scenario,
+        obstacles=arrays["obstacles"],
+        arena_radius=radius,
+        arena_height=height,
+        uav_trajectories=np.swapaxes(arrays["uav"], 0, 1),
+        target_trajectory=arrays["target"],
+    )
+    return TrajectoryRecord(
+        run_id=int(run_id),
+        algorithm=run["algorithm"],
+        scenario=run["scenario"],
+        noise=run["noise"],
+        seed=int(run["seed"]),
+        eval_scenario=scenario,
+        path=path,
+        layout=layout,
+        trajectory=trajectory,
+    )
+
+
+# --------------------------------------------------------------------------- builder frames
+
+
+def builder_evaluations(evaluations: pd.DataFrame) -> pd.DataFrame:
+    """The evaluation frame in the builders' convention: `scenario` is the validation
+    scenario, the training distribution moves to `train_scenario`."""
+    return evaluations.rename(columns={"scenario": "train_scenario"}).rename(
+        columns={"eval_scenario": "scenario"}
+    )
+
+
+def training_scenarios(runs: pd.DataFrame) -> list[str]:
+    """The training layout distributions of the done runs, sorted."""
+    return sorted(runs.loc[runs["status"] == DONE, "scenario"].unique())
+
+
+def pick_trajectories(
+    records: Sequence[TrajectoryRecord],
+    preference: Sequence[str],
+    noise: str = "clean",
+) -> dict[str, TrajectoryRecord]:
+    """One record per validation scenario: the first algorithm of `preference` that has
+    one, then the lowest seed, run id and path (a deterministic choice)."""
+    rank = {algorithm: index for index, algorithm in enumerate(preference)}
+    chosen: dict[str, TrajectoryRecord] = {}
+    candidates = sorted(
+        (r for r in records if r.noise == noise and r.algorithm in rank),
+        key=lambda r: (rank[r.algorithm], r.seed, r.run_id, str(r.path)),
+    )
+    for record in candidates:
+        chosen.setdefault(record.eval_scenario, record)
+    return {s: chosen[s] for s in VALIDATION_SCENARIOS if s in chosen}
