@@ -133,9 +133,16 @@ def _curve_points(rng: np.random.Generator) -> list[tuple[int, str, float]]:
     return points
 
 
-def write_trajectory(path: Path, scenario: str, rng: np.random.Generator, steps: int = 12) -> Path:
-    """An episode file as the evaluation writes it: uav [T, 2, 3], target [T, 3],
-    obstacles [5, 5] (x, y, radius, height, active), scenario."""
+def write_trajectory(
+    path: Path,
+    scenario: str,
+    rng: np.random.Generator,
+    steps: int = 12,
+    recorded: dict[str, object] | None = None,
+) -> Path:
+    """An episode file with the evaluation's arrays: uav [T, 2, 3], target [T, 3],
+    obstacles [5, 5] (x, y, radius, height, active), scenario; `recorded` adds the
+    evaluation's optional entries (format, arena_radius, arena_height, outcome, ...)."""
     uav = np.cumsum(rng.normal(0.0, 0.05, size=(steps, 2, 3)), axis=0) + [[-1.0, -1.0, 1.0],
                                                                           [-0.6, -1.2, 1.2]]
     target = np.cumsum(rng.normal(0.0, 0.05, size=(steps, 3)), axis=0) + [1.2, 1.2, 1.8]
@@ -143,8 +150,15 @@ def write_trajectory(path: Path, scenario: str, rng: np.random.Generator, steps:
         [[0.0, 0.0, 0.3, 2.8, 1.0], [1.0, -1.0, 0.25, 2.8, 1.0], [-1.5, 1.0, 0.3, 2.8, 1.0],
          [1.5, 1.5, 0.22, 2.8, 1.0], [0.0, 0.0, 0.0, 2.8, 0.0]]
     )
-    np.savez(path, uav=uav, target=target, obstacles=obstacles, scenario=np.array(scenario))
+    extra = {key: np.asarray(value) for key, value in (recorded or {}).items()}
+    np.savez(path, uav=uav, target=target, obstacles=obstacles, scenario=np.array(scenario),
+             **extra)
     return path
+
+
+# What tasrp seed 0's files record besides the arrays (as the evaluation writes them).
+RECORDED = {"format": "tasrp-trajectory-v1", "arena_radius": 3.0, "arena_height": 3.0,
+            "outcome": "truncated", "captured": True, "action_dt": 0.02}
 
 
 def _stored_runs(db: Database) -> dict[tuple[str, str, int], int]:
@@ -233,8 +247,10 @@ def _trajectories(
     }.get(key, ())
     written = {}
     for scenario in wanted:
+        # tasrp's files carry the evaluation's optional entries; mappo's only the arrays.
+        recorded = RECORDED if algorithm == "tasrp" else None
         path = write_trajectory(folder / f"{algorithm}-{noise}-{seed}-{scenario}.npz", scenario,
-                                rng)
+                                rng, recorded=recorded)
         write_artifact(db, lease, "trajectory", path)
         written[scenario] = path
     if key == ("mappo", "clean", 1):

@@ -168,8 +168,14 @@ def test_trajectory_artifacts_become_views_and_stale_files_are_reported(fixture_
     np.testing.assert_array_equal(record.layout.target_start, target[0])
     np.testing.assert_array_equal(record.trajectory.uav_trajectories[1], uav[:, 1])
     np.testing.assert_array_equal(record.trajectory.obstacles, obstacles)
-    # Arena size from the run's stored config (EnvParams defaults: radius 3 m, z_max 3 m).
     assert (record.layout.arena_radius, record.trajectory.arena_height) == (3.0, 3.0)
+    assert (record.outcome, record.captured) == ("truncated", True)
+    # mappo's file records only the arrays: the arena comes from the run's stored config
+    # (EnvParams defaults, radius 3 m, z_max 3 m) and the outcome is unknown.
+    bare = next(r for r in data.trajectories if r.run_id == mappo0)
+    assert (bare.layout.arena_radius, bare.trajectory.arena_height) == (3.0, 3.0)
+    assert (bare.outcome, bare.captured) == (None, None)
+    assert bare.describe() == f"run {mappo0} (mappo, seed 0)"
 
 
 def test_trajectory_files_are_checked_and_missing_keys_named(tmp_path):
@@ -178,6 +184,16 @@ def test_trajectory_files_are_checked_and_missing_keys_named(tmp_path):
     assert load_trajectory_file(good, file_sha256(good))["eval_scenario"] == "blocking"
     with pytest.raises(TrajectoryFileError, match="sha256 differs"):
         load_trajectory_file(good, "0" * 64)
+    smaller = write_trajectory(tmp_path / "smaller.npz", "gate", rng,
+                               recorded={"arena_radius": 2.5, "arena_height": 2.0,
+                                         "outcome": "obstacle", "captured": False})
+    arrays = load_trajectory_file(smaller)
+    assert (arrays["arena_radius"], arrays["arena_height"]) == (2.5, 2.0)
+    assert (arrays["outcome"], arrays["captured"]) == ("obstacle", False)
+    future = write_trajectory(tmp_path / "future.npz", "gate", rng,
+                              recorded={"format": "tasrp-trajectory-v2"})
+    with pytest.raises(TrajectoryFileError, match="format 'tasrp-trajectory-v2'"):
+        load_trajectory_file(future)
     partial = tmp_path / "partial.npz"
     np.savez(partial, uav=np.zeros((3, 2, 3)), scenario=np.array("gate"))
     with pytest.raises(TrajectoryFileError, match=r"missing keys \['target', 'obstacles'\]"):
@@ -353,7 +369,8 @@ def test_layout_and_trajectory_figures_use_one_tasrp_episode_per_scenario(data, 
         assert titles == ["(a) random scenario", "(b) blocking scenario", "(c) gate scenario"]
         assert figure.run_ids == (str(fixture_db.run_id("tasrp")),)
         assert figure.missing == ()
-        assert f"gate: run {fixture_db.run_id('tasrp')} (tasrp, seed 0)" in figure.caption
+        assert (f"gate: run {fixture_db.run_id('tasrp')} (tasrp, seed 0; truncated, captured)"
+                in figure.caption)
 
 
 # --------------------------------------------------------------------------- README and index

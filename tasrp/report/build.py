@@ -202,9 +202,7 @@ def _episode_figure(
     where it has one), naming the runs drawn and the scenarios without an episode."""
     chosen = pick_trajectories(data.trajectories, TRAJECTORY_PREFERENCE)
     figure = builder([getattr(record, view) for record in chosen.values()])
-    drawn = "; ".join(
-        f"{s}: run {r.run_id} ({r.algorithm}, seed {r.seed})" for s, r in chosen.items()
-    )
+    drawn = "; ".join(f"{s}: {r.describe()}" for s, r in chosen.items())
     absent = [s for s in pv.SCENARIO_ORDER if s not in chosen]
     caption = figure.caption + (f" Episodes recorded by {drawn}." if drawn else "")
     return dataclasses.replace(

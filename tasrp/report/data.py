@@ -43,8 +43,11 @@ from tasrp.store.schema import Artifact, Curve, Evaluation, Experiment, Experime
 DONE = "done"
 TRAJECTORY_KIND = "trajectory"
 # Arrays every trajectory artifact must hold: UAV positions [T, 2, 3], target [T, 3],
-# obstacles [M, 5] (x, y, radius, height, active), all in metres.
+# obstacles [M, 5] (x, y, radius, height, active), all in metres, and the validation
+# scenario. The evaluation's files (tasrp.evaluate.save_trajectory) also carry `format`,
+# `arena_radius`, `arena_height`, `captured` and `outcome`, used where present.
 TRAJECTORY_KEYS = ("uav", "target", "obstacles")
+TRAJECTORY_FORMAT = "tasrp-trajectory-v1"  # tasrp.evaluate.TRAJECTORY_FORMAT
 
 RUN_FRAME_COLUMNS = (
     "run_id", "algorithm", "scenario", "noise", "seed", "status", "git_commit", "git_dirty",
@@ -82,6 +85,17 @@ class TrajectoryRecord:
     path: Path
     layout: LayoutView
     trajectory: TrajectoryView
+    outcome: str | None = None  # obstacle, boundary, collision, truncated (if recorded)
+    captured: bool | None = None
+
+    def describe(self) -> str:
+        """e.g. 'run 3 (tasrp, seed 0; truncated, captured)'."""
+        details = [f"{self.algorithm}, seed {self.seed}"]
+        outcome = [o for o in (self.outcome, {True: "captured", False: "not captured"}.get(
+            self.captured)) if o]
+        if outcome:
+            details.append(", ".join(outcome))
+        return f"run {self.run_id} ({'; '.join(details)})"
 
 
 @dataclass(frozen=True)
@@ -256,7 +270,8 @@ def read_trajectories(
 
 
 def arena_from_config(config_json: str) -> tuple[float, float]:
-    """(arena radius, arena height z_max) in m from a run's stored config JSON."""
+    """(arena radius, arena height z_max) in m from a run's stored config JSON (the
+    fallback for trajectory files that do not record them)."""
     env = json.loads(config_json).get("env", {})
     defaults = EnvParams()
     return (
@@ -268,8 +283,9 @@ def arena_from_config(config_json: str) -> tuple[float, float]:
 def load_trajectory_file(path: Path, sha256: str | None = None) -> dict[str, Any]:
     """The arrays of one trajectory `.npz`, checked against its recorded sha256.
 
-    Returns `uav [T, 2, 3]`, `target [T, 3]`, `obstacles [M, 5]` as float arrays and
-    `eval_scenario` (the validation scenario, from a `scenario` entry of the file).
+    Returns `uav [T, 2, 3]`, `target [T, 3]`, `obstacles [M, 5]` as float arrays,
+    `eval_scenario` (the validation scenario, from the file's `scenario` entry), and
+    `arena_radius`, `arena_height`, `outcome`, `captured` where the file records them.
     Raises TrajectoryFileError naming the file and every missing or malformed entry.
     """
     if not path.is_file():
@@ -304,15 +320,26 @@ def load_trajectory_file(path: Path, sha256: str | None = None) -> dict[str, Any
     scenario = str(np.asarray(stored["scenario"]).item())
     if scenario not in VALIDATION_SCENARIOS:
         bad.append(f"scenario {scenario!r} (want one of {list(VALIDATION_SCENARIOS)})")
+    if "format" in stored and str(stored["format"].item()) != TRAJECTORY_FORMAT:
+        bad.append(f"format {str(stored['format'].item())!r} (want {TRAJECTORY_FORMAT!r})")
     if bad:
         raise TrajectoryFileError(f"{path}: malformed entries: {'; '.join(bad)}")
-    return {**arrays, "eval_scenario": scenario}
+    optional = {
+        "arena_radius": lambda v: float(v.item()),
+        "arena_height": lambda v: float(v.item()),
+        "outcome": lambda v: str(v.item()),
+        "captured": lambda v: bool(v.item()),
+    }
+    extras = {key: read(stored[key]) for key, read in optional.items() if key in stored}
+    return {**arrays, **extras, "eval_scenario": scenario}
 
 
 def _trajectory_record(
     run_id: int, run: pd.Series, path: Path, arrays: dict[str, Any], arena: tuple[float, float]
 ) -> TrajectoryRecord:
-    radius, height = arena
+    # The file's own arena size (the env that recorded it) wins over the stored config's.
+    radius = arrays.get("arena_radius", arena[0])
+    height = arrays.get("arena_height", arena[1])
     scenario = arrays["eval_scenario"]
     layout = LayoutView(
         scenario=scenario,
@@ -339,6 +366,8 @@ def _trajectory_record(
         path=path,
         layout=layout,
         trajectory=trajectory,
+        outcome=arrays.get("outcome"),
+        captured=arrays.get("captured"),
     )
 
 
