@@ -11,6 +11,7 @@ import copy
 import json
 import math
 import statistics
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -362,3 +363,18 @@ def test_check_help_carries_an_example(cli):
     result = CliRunner().invoke(cli, ["check", "--help"])
     assert result.exit_code == 0
     assert "Example: tasrp check registry/baselines/ci.json --run-smoke" in result.output
+
+
+@pytest.mark.slow
+def test_run_smoke_reports_a_smoke_run_that_did_not_finish(cli, tmp_path):
+    """The smoke grid goes through the real `tasrp run` in a subprocess; a grid it rejects
+    (exit 2 there) makes the gate exit 1 with that output, and no baseline is written."""
+    grid = tmp_path / "bad-smoke.yaml"
+    smoke = (Path(__file__).resolve().parent.parent / "experiments" / "smoke.yaml").read_text()
+    grid.write_text(smoke.replace("[mappo, tasrp]", "[mappo, ppo]"))
+    path = tmp_path / "ci.json"
+    result = _check(cli, path, "--run-smoke", "--smoke-grid", grid, "--update")
+    assert result.exit_code == 1, result.output
+    assert "the smoke grid did not finish (exit 2)" in result.output
+    assert "key `grid.algorithm[1]`: got 'ppo'" in result.output
+    assert not path.exists()
