@@ -1,0 +1,463 @@
+"""Evaluation protocol of a trained policy (paper section 5.2, SPEC §6).
+
+Per validation scenario (`config.eval.scenarios`): `rounds` x `instances` episodes with the
+deterministic mean action. Round r of scenario s uses the key
+`fold_in(fold_in(PRNGKey(eval.seed), s), r)` with s the scenario's index in
+`VALIDATION_SCENARIOS` (so a scenario's numbers do not depend on which others are evaluated);
+instance i of the round resets from `split(round_key, instances)[i]`. Every instance runs
+without auto-reset (`env.transition`) to its first termination or the time limit; a
+per-instance `finished` mask freezes its statistics after that step.
+
+    result = evaluate_policy(config, trainer.policy_params(state), trainer.policy_apply)
+    result.rows            # list[EvaluationRow], scenario-major, rounds ascending
+    result.trajectories    # {scenario: Trajectory} (instance 0 of round 0)
+    save_trajectory(path, result.trajectories["gate"]); load_trajectory(path)
+
+Metric definitions and the trajectory file format: docs/evaluation.md.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from tasrp.config import VALIDATION_SCENARIOS, RunConfig
+from tasrp.env.params import EnvParams
+from tasrp.jobs import EvaluationRow
+
+Array = jax.Array
+PolicyApply = Callable[[Any, Array], Array]  # (params, obs [..., 2, 55]) -> mean [..., 2, 4]
+
+TRAJECTORY_FORMAT = "tasrp-trajectory-v1"
+
+
+class StepOutcome(NamedTuple):
+    """What one environment step did to one episode (leaves `[]`, or `[T]` for a sequence).
+
+    done: the step ended the episode (failure or time limit); captured: a UAV within r_c
+    after the step (Eq. 10); crash_* / collision_uav: the termination flags of the step;
+    reward / cost: the step's reward and cost averaged over the two agents.
+    """
+
+    done: Array
+    captured: Array
+    crash_obstacle: Array
+    crash_boundary: Array
+    collision_uav: Array
+    reward: Array
+    cost: Array
+
+
+class EpisodeStats(NamedTuple):
+    """Running statistics of an episode up to and including its first done step.
+
+    length counts actions taken (<= episode_actions); first_capture is the number of actions
+    after which the first capture was seen (-1: none); captured_steps counts the steps that
+    ended with a capture; the three termination flags are those of the final step; return_
+    and cost are the sums of the per-agent-mean reward and cost.
+    """
+
+    finished: Array
+    length: Array
+    captured_any: Array
+    first_capture: Array
+    captured_steps: Array
+    crash_obstacle: Array
+    crash_boundary: Array
+    collision_uav: Array
+    return_: Array
+    cost: Array
+
+
+def initial_stats(shape: tuple[int, ...] = ()) -> EpisodeStats:
+    """Statistics of episodes that have not taken a step yet, leaves `shape`."""
+    false = jnp.zeros(shape, bool)
+    zero = jnp.zeros(shape, jnp.int32)
+    return EpisodeStats(
+        finished=false,
+        length=zero,
+        captured_any=false,
+        first_capture=jnp.full(shape, -1, jnp.int32),
+        captured_steps=zero,
+        crash_obstacle=false,
+        crash_boundary=false,
+        collision_uav=false,
+        return_=jnp.zeros(shape, jnp.float32),
+        cost=jnp.zeros(shape, jnp.float32),
+    )
+
+
+def accumulate(stats: EpisodeStats, step: StepOutcome) -> EpisodeStats:
+    """Add one step to episodes that are still running; finished ones are left unchanged.
+
+    `jnp.where` (not a multiply by the mask) keeps whatever a finished env computes after
+    its end, NaN included, out of the statistics.
+    """
+    live = ~stats.finished
+    length = jnp.where(live, stats.length + 1, stats.length)
+    captured_now = live & step.captured
+    first = jnp.where(captured_now & (stats.first_capture < 0), length, stats.first_capture)
+    ends = live & step.done
+    return EpisodeStats(
+        finished=stats.finished | ends,
+        length=length,
+        captured_any=stats.captured_any | captured_now,
+        first_capture=first,
+        captured_steps=stats.captured_steps + captured_now.astype(jnp.int32),
+        crash_obstacle=jnp.where(ends, step.crash_obstacle, stats.crash_obstacle),
+        crash_boundary=jnp.where(ends, step.crash_boundary, stats.crash_boundary),
+        collision_uav=jnp.where(ends, step.collision_uav, stats.collision_uav),
+        return_=jnp.where(live, stats.return_ + step.reward, stats.return_),
+        cost=jnp.where(live, stats.cost + step.cost, stats.cost),
+    )
+
+
+def episode_stats(steps: StepOutcome) -> EpisodeStats:
+    """Fold a step sequence (leaves `[T]`) into one episode's statistics.
+
+    Steps after the first done are ignored; the rollout applies the same `accumulate` to a
+    batch of envs step by step.
+    """
+    final, _ = jax.lax.scan(
+        lambda stats, step: (accumulate(stats, step), None), initial_stats(), steps
+    )
+    return final
+
+
+def step_outcome(state: Any) -> StepOutcome:
+    """The StepOutcome of a Brax state returned by `PursuitEnv.transition` (any batch dims)."""
+    info = state.info
+    return StepOutcome(
+        done=state.done > 0,
+        captured=info["captured"],
+        crash_obstacle=info["crash_obstacle"],
+        crash_boundary=info["crash_boundary"],
+        collision_uav=info["collision_uav"],
+        reward=jnp.mean(state.reward, axis=-1),
+        cost=jnp.mean(info["cost"], axis=-1),
+    )
+
+
+def round_metrics(stats: EpisodeStats, action_dt: float) -> dict[str, Any]:
+    """The metrics of one round from its episodes' statistics (leaves `[N]`, numpy or jax).
+
+    Rates are shares of the N episodes; a capture followed by a crash counts as a success
+    and as a crash; a time-limit truncation is no crash. inter_uav_collisions counts the
+    episodes that ended in a collision. time_to_first_capture (s) averages over the
+    episodes that captured (NaN when none did); captured_share is the mean over episodes of
+    captured steps / episode steps; mean_return / mean_cost are means over episodes of the
+    per-agent-mean sums. Keys are EvaluationRow's fields (less scenario and round).
+    """
+    length = np.asarray(stats.length, np.float64)
+    captured_any = np.asarray(stats.captured_any, bool)
+    crash_obstacle = np.asarray(stats.crash_obstacle, bool)
+    crash_boundary = np.asarray(stats.crash_boundary, bool)
+    collision = np.asarray(stats.collision_uav, bool)
+    failure = crash_obstacle | crash_boundary | collision
+    first = np.asarray(stats.first_capture, np.float64)
+    time_to_capture = (
+        float(np.mean(first[captured_any]) * action_dt) if captured_any.any() else math.nan
+    )
+    return {
+        "instances": int(length.shape[0]),
+        "success_rate": float(np.mean(captured_any)),
+        "obstacle_crash_rate": float(np.mean(crash_obstacle)),
+        "boundary_crash_rate": float(np.mean(crash_boundary)),
+        "inter_uav_collisions": int(np.sum(collision)),
+        "time_to_first_capture": time_to_capture,
+        "captured_share": float(np.mean(np.asarray(stats.captured_steps) / length)),
+        "mean_return": float(np.mean(np.asarray(stats.return_, np.float64))),
+        "mean_cost": float(np.mean(np.asarray(stats.cost, np.float64))),
+        "extras": {
+            "failure_rate": float(np.mean(failure)),
+            "truncation_rate": float(np.mean(~failure)),
+            "mean_length_s": float(np.mean(length) * action_dt),
+        },
+    }
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One evaluation episode for Figures 7/8, world frame, metres.
+
+    uav_pos `[T, 2, 3]` and target_pos `[T, 3]` from the start (index 0) through the final
+    step (T = actions + 1); obstacles `[5, 5]` rows (x, y, radius, height, active); outcome
+    one of 'obstacle', 'boundary', 'collision', 'truncated' (a collision wins over a crash
+    of the same step only in this label; the rows count every flag).
+    """
+
+    scenario: str
+    uav_pos: np.ndarray
+    target_pos: np.ndarray
+    obstacles: np.ndarray
+    captured: bool
+    outcome: str
+    action_dt: float
+    arena_radius: float
+    arena_height: float
+
+    def view(self, label: str | None = None) -> Any:
+        """The report's `TrajectoryView` (Figure 8) of this episode."""
+        from tasrp.report.figures import TrajectoryView
+
+        return TrajectoryView(
+            scenario=label or self.scenario,
+            obstacles=self.obstacles,
+            arena_radius=self.arena_radius,
+            arena_height=self.arena_height,
+            uav_trajectories=np.swapaxes(self.uav_pos, 0, 1),
+            target_trajectory=self.target_pos,
+        )
+
+    def layout_view(self, label: str | None = None) -> Any:
+        """The report's `LayoutView` (Figure 7, top view) of this episode's layout."""
+        from tasrp.report.figures import LayoutView
+
+        return LayoutView(
+            scenario=label or self.scenario,
+            obstacles=self.obstacles,
+            arena_radius=self.arena_radius,
+            uav_starts=self.uav_pos[0],
+            target_start=self.target_pos[0],
+        )
+
+
+@dataclass(frozen=True)
+class EvaluationResult:
+    """rows: one EvaluationRow per (scenario, round); trajectories: one per scenario."""
+
+    rows: list[EvaluationRow]
+    trajectories: dict[str, Trajectory]
+
+
+def round_keys(seed: int, scenario: str, rounds: int) -> Array:
+    """Raw PRNG keys `[rounds, 2]` of a scenario's rounds (see the module docstring)."""
+    base = jax.random.fold_in(jax.random.PRNGKey(seed), VALIDATION_SCENARIOS.index(scenario))
+    return jnp.stack([jax.random.fold_in(base, r) for r in range(rounds)])
+
+
+def _dynamics_params(env_params: EnvParams) -> EnvParams:
+    """The env parameters with the scenario normalised: `transition` never reads it (a
+    scenario is a layout distribution, drawn only when an episode starts), so runs and
+    scenarios that differ only there share one compiled rollout."""
+    return env_params.replace(scenario="mixed")
+
+
+@functools.lru_cache(maxsize=8)
+def _reset_program(env_params: EnvParams, instances: int) -> Callable[[Array], Any]:
+    """Jitted `round keys [R, 2] -> Brax states [R * N]` (round-major) of `env_params`."""
+    from tasrp.env import PursuitEnv
+
+    env = PursuitEnv(env_params)
+
+    def reset(keys: Array) -> Any:
+        instance_keys = jax.vmap(lambda key: jax.random.split(key, instances))(keys)
+        return jax.vmap(env.reset)(instance_keys.reshape(-1, instance_keys.shape[-1]))
+
+    return jax.jit(reset)
+
+
+@functools.lru_cache(maxsize=4)
+def _rollout_program(env_params: EnvParams, policy_apply: PolicyApply) -> Callable[..., Any]:
+    """Jitted `(policy_params, states [B]) -> (EpisodeStats [B], trajectory of env 0)`.
+
+    Cached per (dynamics, policy function) so that a worker process compiles it once for
+    all runs and scenarios that share them.
+    """
+    from tasrp.env import PursuitEnv
+
+    env = PursuitEnv(env_params)
+    horizon = env_params.episode_actions
+    transition = jax.vmap(env.transition)
+
+    def rollout(policy_params: Any, state: Any) -> tuple[EpisodeStats, dict[str, Array]]:
+        """Also uav_pos [H + 1, 2, 3], target_pos [H + 1, 3] of env 0 from its start; rows
+        past its end hold its motion after termination (the caller cuts them).
+
+        A while loop rather than a fixed-length scan: it leaves as soon as every episode
+        has ended, with the statistics the full scan would give.
+        """
+        batch = state.done.shape[0]
+        uav = jnp.zeros((horizon + 1, 2, 3)).at[0].set(state.info["uav_pos"][0])
+        target = jnp.zeros((horizon + 1, 3)).at[0].set(state.info["target_pos"][0])
+
+        def running(carry: tuple) -> Array:
+            t, _, stats, _, _ = carry
+            return (t < horizon) & ~jnp.all(stats.finished)
+
+        def step(carry: tuple) -> tuple:
+            t, state, stats, uav, target = carry
+            state, _ = transition(state, policy_apply(policy_params, state.obs))
+            stats = accumulate(stats, step_outcome(state))
+            uav = uav.at[t + 1].set(state.info["uav_pos"][0])
+            target = target.at[t + 1].set(state.info["target_pos"][0])
+            return t + 1, state, stats, uav, target
+
+        carry = (jnp.asarray(0, jnp.int32), state, initial_stats((batch,)), uav, target)
+        _, _, stats, uav, target = jax.lax.while_loop(running, step, carry)
+        return stats, {"uav_pos": uav, "target_pos": target}
+
+    return jax.jit(rollout)
+
+
+class ScenarioEvaluator:
+    """The evaluation of one configuration's policy on its validation scenarios.
+
+    A scenario's initial states come from a reset of the run's env with that scenario
+    forced (`EnvParams.replace(scenario=...)`, the run's noise mode kept); one compiled
+    rollout (`_rollout_program`) then runs every scenario's episodes.
+    """
+
+    def __init__(self, config: RunConfig, policy_apply: PolicyApply) -> None:
+        self.config = config
+        self._rollout = _rollout_program(_dynamics_params(config.env), policy_apply)
+
+    def initial_states(self, scenario: str) -> Any:
+        """Brax states `[rounds * instances]` (round-major) that start a scenario's episodes."""
+        evaluation = self.config.eval
+        reset = _reset_program(self.config.env.replace(scenario=scenario), evaluation.instances)
+        return reset(round_keys(evaluation.seed, scenario, evaluation.rounds))
+
+    def episodes(
+        self, scenario: str, policy_params: Any
+    ) -> tuple[EpisodeStats, dict[str, np.ndarray], Any]:
+        """Run a scenario's episodes: (EpisodeStats `[rounds, instances]` as numpy, the
+        uncut path of round 0 instance 0, the initial states `[rounds * instances]`)."""
+        evaluation = self.config.eval
+        initial = self.initial_states(scenario)
+        stats, path = jax.device_get(self._rollout(policy_params, initial))
+        shape = (evaluation.rounds, evaluation.instances)
+        return EpisodeStats(*(np.asarray(leaf).reshape(shape) for leaf in stats)), path, initial
+
+    def scenario(self, scenario: str, policy_params: Any) -> tuple[list[EvaluationRow], Trajectory]:
+        """Evaluate one scenario: its `rounds` rows and the trajectory of round 0, instance 0."""
+        evaluation = self.config.eval
+        stats, path, initial = self.episodes(scenario, policy_params)
+        dt = self.config.env.action_dt
+        rows = [
+            EvaluationRow(
+                scenario=scenario,
+                round=r,
+                **round_metrics(EpisodeStats(*(leaf[r] for leaf in stats)), dt),
+            )
+            for r in range(evaluation.rounds)
+        ]
+        first = EpisodeStats(*(leaf[0, 0] for leaf in stats))
+        obstacles = np.asarray(initial.info["obstacles"][0])
+        return rows, _trajectory(scenario, first, path, obstacles, self.config)
+
+
+def _trajectory(
+    scenario: str,
+    stats: EpisodeStats,
+    path: dict[str, np.ndarray],
+    obstacles: np.ndarray,
+    config: RunConfig,
+) -> Trajectory:
+    points = int(stats.length) + 1
+    if bool(stats.collision_uav):
+        outcome = "collision"
+    elif bool(stats.crash_obstacle):
+        outcome = "obstacle"
+    elif bool(stats.crash_boundary):
+        outcome = "boundary"
+    else:
+        outcome = "truncated"
+    return Trajectory(
+        scenario=scenario,
+        uav_pos=np.asarray(path["uav_pos"][:points], np.float32),
+        target_pos=np.asarray(path["target_pos"][:points], np.float32),
+        obstacles=np.asarray(obstacles, np.float32),
+        captured=bool(stats.captured_any),
+        outcome=outcome,
+        action_dt=float(config.env.action_dt),
+        arena_radius=float(config.env.arena_radius),
+        arena_height=float(config.env.z_max),
+    )
+
+
+def evaluate_policy(
+    config: RunConfig, policy_params: Any, policy_apply: PolicyApply
+) -> EvaluationResult:
+    """Run the protocol of `config.eval` on the policy; rows scenario-major, rounds ascending.
+
+    policy_params / policy_apply: e.g. `Trainer.policy_params(state)` and
+    `Trainer.policy_apply` (or `tasrp.train.make_policy_apply(config)`); the apply gets
+    observations `[B, 2, 55]` and must return the mean action `[B, 2, 4]`.
+    """
+    evaluator = ScenarioEvaluator(config, policy_apply)
+    rows: list[EvaluationRow] = []
+    trajectories: dict[str, Trajectory] = {}
+    for scenario in config.eval.scenarios:
+        scenario_rows, trajectory = evaluator.scenario(scenario, policy_params)
+        rows.extend(scenario_rows)
+        trajectories[scenario] = trajectory
+    return EvaluationResult(rows, trajectories)
+
+
+def evaluate_checkpoint(
+    config: RunConfig, checkpoint_path: str | os.PathLike[str]
+) -> EvaluationResult:
+    """`evaluate_policy` on the TrainState saved at `checkpoint_path` by a run of `config`."""
+    from tasrp.train import Trainer, load_checkpoint, make_policy_apply
+
+    trainer = Trainer(config)
+    state = load_checkpoint(checkpoint_path, trainer.state_template())
+    return evaluate_policy(config, trainer.policy_params(state), make_policy_apply(config))
+
+
+def save_trajectory(path: str | os.PathLike[str], trajectory: Trajectory) -> Path:
+    """Write `trajectory` as an uncompressed `.npz` of plain arrays (no pickled objects).
+
+    Written to a temporary file in the same folder and renamed, so a reader never sees a
+    half-written file.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.npz")
+    arrays = {
+        "format": np.asarray(TRAJECTORY_FORMAT),
+        "scenario": np.asarray(trajectory.scenario),
+        "uav": trajectory.uav_pos,
+        "target": trajectory.target_pos,
+        "obstacles": trajectory.obstacles,
+        "captured": np.asarray(trajectory.captured),
+        "outcome": np.asarray(trajectory.outcome),
+        "action_dt": np.asarray(trajectory.action_dt),
+        "arena_radius": np.asarray(trajectory.arena_radius),
+        "arena_height": np.asarray(trajectory.arena_height),
+    }
+    try:
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_trajectory(path: str | os.PathLike[str]) -> Trajectory:
+    """Read a file written by `save_trajectory` (with `allow_pickle=False`)."""
+    with np.load(path, allow_pickle=False) as data:
+        if "format" not in data or str(data["format"]) != TRAJECTORY_FORMAT:
+            raise ValueError(f"{path}: not a {TRAJECTORY_FORMAT} file")
+        return Trajectory(
+            scenario=str(data["scenario"]),
+            uav_pos=data["uav"],
+            target_pos=data["target"],
+            obstacles=data["obstacles"],
+            captured=bool(data["captured"]),
+            outcome=str(data["outcome"]),
+            action_dt=float(data["action_dt"]),
+            arena_radius=float(data["arena_radius"]),
+            arena_height=float(data["arena_height"]),
+        )
