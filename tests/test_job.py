@@ -1,0 +1,210 @@
+"""`execute_run` on a real tiny training run, with a JobContext that records every call:
+curves, checkpoint, evaluation rows and artifacts, monotone progress, a stop after the first
+chunk resumed to the same final state, a finished run re-executed without training."""
+
+import tasrp  # noqa: F401  (before jax: sets the CPU XLA flag)
+
+# isort: split
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from tasrp.config import make_run_config
+from tasrp.evaluate import evaluate_checkpoint, load_trajectory
+from tasrp.job import (
+    CHECKPOINT_NAME,
+    Throughput,
+    _cached_trainer,
+    _program_config,
+    chunk_iterations,
+    execute_run,
+)
+from tasrp.jobs import EvaluationRow, JobContext, JobStopped
+from tasrp.train import load_checkpoint
+
+ENVS, HORIZON = 4, 4
+STEPS_PER_ITERATION = ENVS * HORIZON
+ITERATIONS = 4
+SCENARIOS = ("random", "gate")
+ROUNDS, INSTANCES = 2, 8
+
+
+def tiny_config(seed=3, **train):
+    return make_run_config(
+        "mappo",
+        seed=seed,
+        env={"episode_actions": 40},
+        train={
+            "num_envs": ENVS,
+            "rollout_length": HORIZON,
+            "num_minibatches": 2,
+            "update_epochs": 1,
+            "total_env_steps": ITERATIONS * STEPS_PER_ITERATION,
+            "hidden_sizes": [16, 16],
+            "curve_every_env_steps": 2 * STEPS_PER_ITERATION,  # chunks of 2 iterations
+            **train,
+        },
+        eval={"rounds": ROUNDS, "instances": INSTANCES, "scenarios": list(SCENARIOS)},
+    )
+
+
+CONFIG = tiny_config()
+
+
+@dataclass
+class RecordingContext:
+    """A JobContext keeping every call in memory; should_stop is true from call `stop_at`."""
+
+    checkpoint_dir: Path
+    stop_at: int | None = None
+    calls: list[str] = field(default_factory=list)
+    curves: list[tuple[int, str, float]] = field(default_factory=list)
+    progress: list[tuple[int, int, float]] = field(default_factory=list)
+    evaluations: list[EvaluationRow] = field(default_factory=list)
+    artifacts: list[tuple[str, Path]] = field(default_factory=list)
+    stop_checks: int = 0
+
+    def heartbeat(self) -> None:
+        self.calls.append("heartbeat")
+
+    def report_progress(self, env_step: int, total_env_steps: int, steps_per_second: float):
+        self.calls.append("progress")
+        self.progress.append((env_step, total_env_steps, steps_per_second))
+
+    def write_curves(self, rows):
+        self.calls.append("curves")
+        self.curves.extend(rows)
+
+    def write_evaluations(self, rows):
+        self.calls.append("evaluations")
+        self.evaluations.extend(rows)
+
+    def write_artifact(self, kind: str, path: Path) -> None:
+        self.calls.append("artifact")
+        assert Path(path).is_file()
+        self.artifacts.append((kind, Path(path)))
+
+    def should_stop(self) -> bool:
+        self.stop_checks += 1
+        return self.stop_at is not None and self.stop_checks >= self.stop_at
+
+
+def final_state(directory: Path):
+    trainer = _cached_trainer(_program_config(CONFIG)).trainer
+    return load_checkpoint(directory / CHECKPOINT_NAME, trainer.state_template())
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    ctx = RecordingContext(tmp_path_factory.mktemp("uninterrupted"))
+    execute_run(CONFIG, ctx)
+    return ctx
+
+
+@pytest.fixture(scope="module")
+def stopped_and_resumed(tmp_path_factory):
+    directory = tmp_path_factory.mktemp("resumed")
+    stopped = RecordingContext(directory, stop_at=1)
+    with pytest.raises(JobStopped):
+        execute_run(CONFIG, stopped)
+    after_stop = final_state(directory)
+    resumed = RecordingContext(directory)
+    execute_run(CONFIG, resumed)
+    return stopped, after_stop, resumed
+
+
+def test_recorder_satisfies_the_job_contract(tmp_path):
+    assert isinstance(RecordingContext(tmp_path), JobContext)
+
+
+def test_chunk_size_follows_the_curve_cadence_or_the_config():
+    assert chunk_iterations(CONFIG) == 2
+    assert chunk_iterations(tiny_config(iterations_per_chunk=3)) == 3
+    assert chunk_iterations(tiny_config(iterations_per_chunk=50)) == ITERATIONS
+    assert chunk_iterations(tiny_config(curve_every_env_steps=1)) == 1
+    # Paper sizes: 1,048,576 / (1024 x 24) = 42.7 -> 43 iterations a chunk.
+    assert chunk_iterations(make_run_config("tasrp")) == 43
+
+
+def test_throughput_leaves_out_compiling_chunks():
+    rate = Throughput()
+    rate.add(100, 10.0, compiled=True)
+    assert rate.steps_per_second == 10.0
+    rate.add(100, 1.0, compiled=False)
+    rate.add(300, 1.0, compiled=False)
+    assert rate.steps_per_second == 200.0
+
+
+def test_run_writes_curves_checkpoint_evaluations_and_artifacts(uninterrupted):
+    ctx = uninterrupted
+    assert {metric for _, metric, _ in ctx.curves} >= {"episodes", "lambda_c"}
+    assert sorted({step for step, _, _ in ctx.curves}) == [32, 64]  # one point per chunk
+    state = final_state(ctx.checkpoint_dir)
+    assert int(state.iteration) == ITERATIONS
+    assert [(r.scenario, r.round) for r in ctx.evaluations] == [
+        (s, r) for s in SCENARIOS for r in range(ROUNDS)
+    ]
+    assert all(r.instances == INSTANCES for r in ctx.evaluations)
+    kinds = sorted(kind for kind, _ in ctx.artifacts)
+    assert kinds == ["checkpoint", "trajectory", "trajectory"]
+    for kind, path in ctx.artifacts:
+        if kind == "trajectory":
+            trajectory = load_trajectory(path)
+            assert path.name == f"trajectory-{trajectory.scenario}.npz"
+            assert trajectory.uav_pos.shape[1:] == (2, 3)
+        else:
+            assert path == ctx.checkpoint_dir / CHECKPOINT_NAME
+    assert ctx.calls[-2:] == ["evaluations", "heartbeat"]
+
+
+def test_progress_is_monotone_and_ends_at_the_budget(uninterrupted):
+    steps = [p[0] for p in uninterrupted.progress]
+    assert steps == [32, 64]
+    assert all(total == ITERATIONS * STEPS_PER_ITERATION for _, total, _ in uninterrupted.progress)
+    assert all(rate > 0 for _, _, rate in uninterrupted.progress)
+
+
+def test_stopped_and_resumed_run_equals_the_uninterrupted_one(uninterrupted, stopped_and_resumed):
+    stopped, after_stop, resumed = stopped_and_resumed
+    assert int(after_stop.iteration) == 2  # stopped after the first chunk, checkpoint saved
+    assert stopped.evaluations == [] and stopped.progress == [(32, 64, stopped.progress[0][2])]
+    assert [p[0] for p in resumed.progress] == [64]  # continued, did not start over
+    a = jax.tree_util.tree_leaves(final_state(uninterrupted.checkpoint_dir))
+    b = jax.tree_util.tree_leaves(final_state(resumed.checkpoint_dir))
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert stopped.curves + resumed.curves == uninterrupted.curves
+    assert resumed.evaluations == uninterrupted.evaluations
+
+
+def test_evaluating_the_saved_checkpoint_again_gives_the_same_rows(uninterrupted):
+    again = evaluate_checkpoint(CONFIG, uninterrupted.checkpoint_dir / CHECKPOINT_NAME)
+    assert again.rows == uninterrupted.evaluations
+
+
+def test_finished_run_executed_again_only_evaluates(uninterrupted):
+    ctx = RecordingContext(uninterrupted.checkpoint_dir)
+    execute_run(CONFIG, ctx)
+    assert ctx.curves == [] and ctx.progress == []
+    assert ctx.evaluations == uninterrupted.evaluations
+
+
+def test_another_seed_reuses_the_compiled_trainer_and_trains_differently(
+    stopped_and_resumed, tmp_path
+):
+    other = dataclasses.replace(CONFIG, seed=4)
+    assert _cached_trainer(_program_config(other)) is _cached_trainer(_program_config(CONFIG))
+    ctx = RecordingContext(tmp_path, stop_at=1)
+    with pytest.raises(JobStopped):
+        execute_run(other, ctx)
+    mine = final_state(tmp_path)
+    seed3 = stopped_and_resumed[1]  # seed 3 after the same 2 iterations
+    assert int(mine.iteration) == int(seed3.iteration) == 2
+    pairs = zip(jax.tree_util.tree_leaves(mine.learner.actor_params),
+                jax.tree_util.tree_leaves(seed3.learner.actor_params), strict=True)
+    assert not all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in pairs)
