@@ -275,3 +275,16 @@ def add_done_run(fixture: FixtureDatabase, name: str, algorithm: str, scenario: 
     finally:
         db.close()
     return run_id
+
+
+def parse_markdown_table(text: str) -> list[dict[str, str]]:
+    """The pipe table of a report's Markdown as dicts keyed by header."""
+    lines = [line for line in text.splitlines() if line.startswith("|")]
+    header = [cell.strip() for cell in lines[0].strip("|").split(" | ")]
+    assert set(lines[1]) <= {"|", "-"}
+    rows = []
+    for line in lines[2:]:
+        cells = [cell.strip() for cell in line[1:-1].split(" | ")]
+        assert len(cells) == len(header), line
+        rows.append(dict(zip(header, cells, strict=True)))
+    return rows

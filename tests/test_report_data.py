@@ -24,6 +24,7 @@ from reportdb import (
     FAILURE_TEXT,
     add_done_run,
     build_fixture_database,
+    parse_markdown_table,
     write_trajectory,
 )
 from scipy import stats as scipy_stats
@@ -75,19 +76,6 @@ def _rounds_of(fixture_db, run_ids, scenario, metric) -> list[float]:
         for row in fixture_db.evaluations[run_id]
         if row.scenario == scenario
     ]
-
-
-def parse_markdown_table(text: str) -> list[dict[str, str]]:
-    """The pipe table of a report's Markdown as dicts keyed by header."""
-    lines = [line for line in text.splitlines() if line.startswith("|")]
-    header = [cell.strip() for cell in lines[0].strip("|").split(" | ")]
-    assert set(lines[1]) <= {"|", "-"}
-    rows = []
-    for line in lines[2:]:
-        cells = [cell.strip() for cell in line[1:-1].split(" | ")]
-        assert len(cells) == len(header), line
-        rows.append(dict(zip(header, cells, strict=True)))
-    return rows
 
 
 # --------------------------------------------------------------------------- frames
