@@ -592,14 +592,14 @@ def db_current(db: DbOption = "tasrp.db", as_json: JsonOption = False) -> None:
 
 
 def register_subcommands(main: typer.Typer) -> None:
-    """Attach the sub-apps owned by other modules: `env` (later `report`, `check`).
-
-    Each is added as `main.add_typer(<module>.<name>_app, name="<name>")`.
-    """
+    """Attach the commands owned by other modules: `env`, `report` and `check`."""
     with _stdout_to_stderr():
         from tasrp.env.cli import env_app
+    from tasrp.report.cli import check_command, report_command
 
     main.add_typer(env_app, name="env")
+    main.command("report")(report_command)
+    main.command("check")(check_command)
 
 
 register_subcommands(app)
