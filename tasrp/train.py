@@ -50,6 +50,7 @@ __all__ = [
     "TrainingDivergedError",
     "curve_rows",
     "load_checkpoint",
+    "load_policy",
     "make_policy_apply",
     "make_train",
     "save_checkpoint",
@@ -119,6 +120,7 @@ def batch_env(env: Any, num_envs: int) -> Any:
 def _strong_types(tree: Any) -> Any:
     """Drop weak types (e.g. a Python-float `done` from reset), so that the state after an
     iteration has exactly the initial avals and a chunk compiles once."""
+
     def strong(x: Any) -> Any:
         if getattr(x, "weak_type", False):
             return jnp.asarray(x, dtype=x.dtype)
@@ -255,6 +257,13 @@ def make_policy_apply(config: RunConfig) -> Callable[[PolicyParams, Array], Arra
     return policy_apply
 
 
+def load_policy(path: Any, config: RunConfig) -> PolicyParams:
+    """The evaluation policy of a single-run checkpoint written by `save_checkpoint`."""
+    template = jax.eval_shape(TrainingProgram(config).init, seed_key(0))
+    state = load_checkpoint(path, template)
+    return PolicyParams(state.learner.actor_params, state.normalizers.obs)
+
+
 def _first_divergence(
     metrics: dict[str, Any], steps_per_iteration: int, per_seed: bool
 ) -> TrainingDivergedError | None:
@@ -329,6 +338,7 @@ class Trainer:
         """The jitted chunk `state -> (state, metrics)` (exposed for benchmarks: `.lower`)."""
         cache_key = (num_iterations, per_seed)
         if cache_key not in self._chunks:
+
             def run(state: TrainState) -> tuple[TrainState, Any]:
                 return self.program.run(state, num_iterations)
 

@@ -18,6 +18,7 @@ from tasrp.train import (
     Trainer,
     TrainingDivergedError,
     load_checkpoint,
+    load_policy,
     make_train,
     save_checkpoint,
     seed_key,
@@ -203,6 +204,10 @@ def test_policy_apply_is_the_deterministic_fused_mean(trainer, tmp_path):
     loaded = load_checkpoint(path, trainer.state_template())
     np.testing.assert_array_equal(
         np.asarray(trainer.policy_apply(trainer.policy_params(loaded), obs)), np.asarray(action)
+    )
+    from_file = load_policy(path, trainer.config)
+    np.testing.assert_array_equal(
+        np.asarray(trainer.policy_apply(from_file, obs)), np.asarray(action)
     )
 
 

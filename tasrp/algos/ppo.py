@@ -66,9 +66,7 @@ def surrogate_terms(output: PolicyOutput, minibatch: Batch, clip_eps: float) -> 
     new_log_prob = distributions.log_prob(output.mean, output.log_std, minibatch.action)
     log_ratio = new_log_prob - minibatch.log_prob
     return SurrogateTerms(
-        reward_loss=losses.clipped_surrogate_loss(
-            log_ratio, minibatch.reward_advantage, clip_eps
-        ),
+        reward_loss=losses.clipped_surrogate_loss(log_ratio, minibatch.reward_advantage, clip_eps),
         cost_loss=losses.clipped_cost_surrogate(log_ratio, minibatch.cost_advantage, clip_eps),
         entropy=jnp.mean(distributions.entropy(output.log_std)),
         kl=jnp.mean(
@@ -128,12 +126,14 @@ def ppo_update(
         (_, actor_metrics), grads = jax.value_and_grad(actor_loss, has_aux=True)(
             state.actor_params, minibatch, state.lagrange
         )
-        updates, actor_opt_state = actor_tx.update(
-            grads, state.actor_opt_state, state.actor_params
-        )
+        updates, actor_opt_state = actor_tx.update(grads, state.actor_opt_state, state.actor_params)
         actor_params = optax.apply_updates(state.actor_params, updates)
         critic_params, critic_opt_state, critic_metrics = critic_step(
-            state.critic_params, state.critic_opt_state, minibatch, critics, critic_tx,
+            state.critic_params,
+            state.critic_opt_state,
+            minibatch,
+            critics,
+            critic_tx,
             train.value_coef,
         )
         metrics = {

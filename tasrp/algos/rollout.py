@@ -100,6 +100,7 @@ def zero_tally() -> EpisodeTally:
 
 def step_tally(done: Array, info: dict[str, Array]) -> EpisodeTally:
     """EpisodeTally of one step on `[B]` envs from the env's done flag and info."""
+
     def count(flag: Array) -> Array:
         return jnp.sum(done * flag.astype(jnp.float32))
 
@@ -200,8 +201,13 @@ def build_batch(
 
     def targets(name: str, signal: Array, value_stats: RunningStats):
         advantage, returns = generalized_advantages(
-            signal, values[name], next_values[name], failure, episode_end,
-            train.gamma, train.gae_lambda,
+            signal,
+            values[name],
+            next_values[name],
+            failure,
+            episode_end,
+            train.gamma,
+            train.gae_lambda,
         )
         if train.normalize_values:
             value_stats = update_stats(value_stats, returns)

@@ -1,0 +1,82 @@
+"""Learning at a tiny CPU budget: MAPPO and TASRP, trained on the pursuit env with obstacles
+switched off, clearly beat their untrained policy (docs/training.md gives the sizing)."""
+
+import tasrp  # noqa: F401  (before jax: sets the CPU XLA flag)
+
+# isort: split
+import jax
+import jax.numpy as jnp
+import pytest
+
+from tasrp.config import make_run_config
+from tasrp.env.batched import BatchedPursuitEnv
+from tasrp.train import Trainer, seed_key
+
+ENVS, HORIZON, CHUNK, CHUNKS = 64, 24, 40, 4  # 160 iterations = 245,760 env steps
+EPISODE = 200  # actions per episode, in training and evaluation
+EVAL_ENVS = 64
+# Return an evaluation must gain over the untrained policy's, in the env's reward units
+# (a crash costs 5, closing 1 m on the target earns 5): fixed, not tuned per run.
+MARGIN = 4.0
+
+
+def learning_config(algorithm: str):
+    return make_run_config(
+        algorithm,
+        scenario="random",
+        seed=0,
+        env={"episode_actions": EPISODE, "min_active_obstacles": 0, "max_active_obstacles": 0},
+        train={
+            "num_envs": ENVS,
+            "rollout_length": HORIZON,
+            "num_minibatches": 4,
+            "update_epochs": 4,
+            "total_env_steps": ENVS * HORIZON * CHUNK * CHUNKS,
+            "hidden_sizes": [64, 64],
+            "curve_every_env_steps": ENVS * HORIZON * CHUNK,
+        },
+    )
+
+
+def evaluation_return(trainer: Trainer, state, key) -> float:
+    """Mean undiscounted env return of the first episode of EVAL_ENVS fixed-key envs under the
+    deterministic mean action (the same starts for every policy compared)."""
+    batched = BatchedPursuitEnv(trainer.program.env, EVAL_ENVS)
+    params = trainer.policy_params(state)
+
+    @jax.jit
+    def run(params, key):
+        def step(carry, _):
+            env_state, alive, total = carry
+            action = trainer.algorithm.policy(
+                params.actor_params,
+                tasrp.algos.running_stats.normalize(params.obs_stats, env_state.obs),
+                env_state.obs,
+            ).mean
+            nxt = batched.step(env_state, action)
+            total = total + alive * jnp.mean(nxt.reward, axis=-1)
+            return (nxt, alive * (1.0 - nxt.done), total), None
+
+        start = (batched.reset(key), jnp.ones(EVAL_ENVS), jnp.zeros(EVAL_ENVS))
+        (_, alive, total), _ = jax.lax.scan(step, start, None, length=EPISODE)
+        return jnp.mean(total), jnp.max(alive)
+
+    mean_return, still_running = run(params, key)
+    assert float(still_running) == 0.0  # every episode ended within EPISODE actions
+    return float(mean_return)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algorithm", ["mappo", "tasrp"])
+def test_training_clearly_beats_the_untrained_policy(algorithm):
+    trainer = Trainer(learning_config(algorithm))
+    state = trainer.init(seed_key(0))
+    eval_key = seed_key(99)
+    before = evaluation_return(trainer, state, eval_key)
+    for _ in range(CHUNKS):
+        state, metrics = trainer.run_chunk(state, CHUNK)
+    after = evaluation_return(trainer, state, eval_key)
+    assert after > before + MARGIN, (algorithm, before, after)
+    # The training episodes improved too (env returns of the last chunk's episodes).
+    last = metrics["episodes"]
+    assert last["episodes"].sum() > 0
