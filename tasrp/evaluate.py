@@ -408,11 +408,10 @@ def evaluate_checkpoint(
     config: RunConfig, checkpoint_path: str | os.PathLike[str]
 ) -> EvaluationResult:
     """`evaluate_policy` on the TrainState saved at `checkpoint_path` by a run of `config`."""
-    from tasrp.train import Trainer, load_checkpoint, make_policy_apply
+    from tasrp.train import load_policy, make_policy_apply
 
-    trainer = Trainer(config)
-    state = load_checkpoint(checkpoint_path, trainer.state_template())
-    return evaluate_policy(config, trainer.policy_params(state), make_policy_apply(config))
+    policy_params = load_policy(checkpoint_path, config)
+    return evaluate_policy(config, policy_params, make_policy_apply(config))
 
 
 def save_trajectory(path: str | os.PathLike[str], trajectory: Trajectory) -> Path:
