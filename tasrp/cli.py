@@ -96,7 +96,7 @@ def _print_json(value: Any) -> None:
     typer.echo(json.dumps(value, indent=2, default=str))
 
 
-def _open(target: str, *, create: bool = False, upgrade: bool = True) -> Database:
+def _open(target: str, *, create: bool = False) -> Database:
     """Open the database; a missing file (unless `create`) is bad input, exit 2."""
     from sqlalchemy.exc import SQLAlchemyError
 
@@ -108,7 +108,7 @@ def _open(target: str, *, create: bool = False, upgrade: bool = True) -> Databas
     )
 
     try:
-        return open_database(target, upgrade=upgrade, must_exist=not create)
+        return open_database(target, must_exist=not create)
     except DatabaseMissingError as err:
         _fail(f"{err} (create one with `tasrp run GRID --db {target}`)", EXIT_BAD_INPUT)
     except SchemaError as err:
