@@ -175,6 +175,17 @@ def test_worker_for_an_unknown_experiment_is_bad_input(results_db):
         assert "no experiment named 'nope'" in result.stderr
 
 
+@pytest.mark.parametrize(
+    "command",
+    [[], ["run"], ["worker"], ["status"], ["export"], ["runs"], ["runs", "list"],
+     ["runs", "show"], ["db"], ["db", "upgrade"], ["db", "current"]],
+)
+def test_help_of_every_command_carries_an_example(command):
+    result = _invoke(*command, "--help")
+    assert result.exit_code == 0, result.output
+    assert "Example: tasrp" in result.stdout
+
+
 def test_durations_and_step_counts_are_short():
     assert [format_duration(s) for s in (None, 42, 185, 3720)] == ["-", "42s", "3m05s", "1h02m"]
     assert [format_steps(n) for n in (512, 384_000, 1_769_472, 4.096e8)] == [

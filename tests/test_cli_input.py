@@ -147,13 +147,3 @@ def test_queuing_the_same_grid_twice_through_the_cli_adds_nothing(queued_databas
     assert (report["added"], report["existing"], report["counts"]["queued"]) == (0, 2, 2)
     after = _tasrp("runs", "list", "--db", "results.db", "--json", cwd=folder)
     assert json.loads(after.stdout) == json.loads(before.stdout)
-
-
-def test_help_of_every_command_carries_an_example(tmp_path):
-    commands = [[], ["run"], ["worker"], ["status"], ["export"], ["runs"], ["runs", "list"],
-                ["runs", "show"], ["db"], ["db", "upgrade"], ["db", "current"]]
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        results = list(pool.map(lambda c: _tasrp(*c, "--help", cwd=tmp_path), commands))
-    for command, done in zip(commands, results, strict=True):
-        assert done.returncode == 0, (command, done.stderr)
-        assert "Example: tasrp" in done.stdout, command
