@@ -15,8 +15,12 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
+# The quickstart grid on the CPU: queue, train, evaluate into tasrp.db, then every table
+# and figure into reports/quickstart/.
 demo: $(STAMP)
-	JAX_PLATFORMS=cpu $(BIN)/tasrp env show --scenario gate --seed 3 --out reports/env
+	JAX_PLATFORMS=cpu $(BIN)/tasrp run experiments/quickstart.yaml --db tasrp.db
+	JAX_PLATFORMS=cpu $(BIN)/tasrp report --all --db tasrp.db --out reports/quickstart
+	@echo "Report: reports/quickstart/README.md"
 
 test: $(STAMP)
 	JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q

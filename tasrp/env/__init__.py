@@ -16,13 +16,27 @@ the finished episode's `terminal_obs`, `terminal_global_state` and `episode_*` s
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from tasrp.env.params import NOISE_MODES, SCENARIOS, EnvParams
-from tasrp.env.pursuit import PursuitEnv
-from tasrp.env.reward import RewardWeights
+
+if TYPE_CHECKING:
+    from tasrp.env.pursuit import PursuitEnv
+    from tasrp.env.reward import RewardWeights
 
 __all__ = ["EnvParams", "PursuitEnv", "RewardWeights", "make_env", "SCENARIOS", "NOISE_MODES"]
+
+# jax, brax and mujoco load only when the environment itself is needed, so that
+# validating a grid or `tasrp --help` stays fast.
+_LAZY = {"PursuitEnv": "tasrp.env.pursuit", "RewardWeights": "tasrp.env.reward"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'tasrp.env' has no attribute {name!r}")
 
 
 def make_env(scenario: str = "mixed", noise: str = "clean", **overrides: Any) -> PursuitEnv:
@@ -31,6 +45,8 @@ def make_env(scenario: str = "mixed", noise: str = "clean", **overrides: Any) ->
     `overrides` are EnvParams fields (e.g. `episode_actions=200`,
     `min_active_obstacles=0, max_active_obstacles=0` for an obstacle-free arena).
     """
+    from tasrp.env.pursuit import PursuitEnv
+
     unknown = sorted(set(overrides) - set(EnvParams.field_names()))
     if unknown:
         raise ValueError(f"unknown environment parameter(s) {unknown}")
