@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
+from tasrp.algos.distributions import kl_divergence as diag_gaussian_kl
 from tasrp.config import TrustRegionConfig
 
 Array = jax.Array
@@ -33,30 +34,14 @@ FlatFn = Callable[[Array], Array]
 _TINY = 1e-12
 
 
-def diag_gaussian_kl(
-    mean_old: Array, log_std_old: Array, mean_new: Array, log_std_new: Array
-) -> Array:
-    """KL(pi_old || pi_new) of diagonal Gaussians, summed over the action dimension.
-
-    Shapes: means `[..., act]`; log-stds `[..., act]` or `[act]` (state-independent, broadcast).
-    Returns `[...]`: per dimension log(s_new / s_old) + (s_old^2 + (m_old - m_new)^2) / (2 s_new^2)
-    - 1/2, summed over `act`.
-    """
-    var_old = jnp.exp(2.0 * log_std_old)
-    var_new = jnp.exp(2.0 * log_std_new)
-    per_dim = (
-        log_std_new
-        - log_std_old
-        + (var_old + jnp.square(mean_old - mean_new)) / (2.0 * var_new)
-        - 0.5
-    )
-    return jnp.sum(per_dim, axis=-1)
-
-
 def mean_diag_gaussian_kl(
     mean_old: Array, log_std_old: Array, mean_new: Array, log_std_new: Array
 ) -> Array:
-    """Batch mean of `diag_gaussian_kl` (a scalar); shapes as there."""
+    """Batch mean of KL(pi_old || pi_new) (a scalar).
+
+    `diag_gaussian_kl` is `distributions.kl_divergence` (the one implementation), re-exported
+    here: means `[..., act]`, log-stds `[..., act]` or `[act]`, per-sample KL summed over `act`.
+    """
     return jnp.mean(diag_gaussian_kl(mean_old, log_std_old, mean_new, log_std_new))
 
 
