@@ -25,10 +25,10 @@ from tasrp.jobs import JobContext, JobStopped
 from tasrp.train import Trainer, TrainState, load_checkpoint, save_checkpoint, seed_key
 
 CHECKPOINT_NAME = "latest.msgpack"
-# A checkpoint of the paper's 1,024 envs is about 9 MB and a chunk takes about a second on
-# an H100, so saving after every chunk would spend much of the run on disk writes; a chunk
-# is saved when this much time has passed since the last save, before stopping, and at
-# the end of training. A crash loses at most this much training.
+# The TrainState of the paper's 1,024 envs is 9.2 MB and, at SPEC §8's 6-minute target, a
+# chunk lasts about a second, so saving after every chunk would spend much of the run on
+# disk writes; a chunk is saved when this much time has passed since the last save, before
+# stopping, and at the end of training. A crash loses at most this much training.
 CHECKPOINT_EVERY_S = 60.0
 
 
