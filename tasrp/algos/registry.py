@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from tasrp.algos.base import Algorithm
+from tasrp.algos.happo import build_happo
 from tasrp.algos.mappo import build_mappo
 from tasrp.algos.tasrp import build_tasrp
 from tasrp.config import ABLATION_FLAGS, ALGORITHM_NAMES, RunConfig
@@ -18,6 +19,7 @@ Builder = Callable[[RunConfig], Algorithm]
 
 ALGORITHMS: dict[str, Builder] = {
     "mappo": build_mappo,
+    "happo": build_happo,
     **{name: build_tasrp for name in ABLATION_FLAGS},
 }
 
