@@ -7,6 +7,7 @@ import tasrp  # noqa: F401  (before jax: sets the CPU XLA flag)
 # isort: split
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from tasrp.algos.base import Batch
 from tasrp.algos.distributions import log_prob, sample
@@ -14,6 +15,35 @@ from tasrp.config import make_run_config
 from tasrp.env import layout_index as idx
 
 STEPS, ENVS = 4, 6
+
+
+def numpy_actor(params, obs):
+    """GaussianActor in float64 NumPy: obs [N, O] -> (mean [N, act], log_std [act])."""
+    p = jax.tree_util.tree_map(lambda x: np.asarray(x, np.float64), params["params"])
+    x = np.asarray(obs, np.float64)
+    for layer in ("Dense_0", "Dense_1"):
+        x = x @ p["encoder"][layer]["kernel"] + p["encoder"][layer]["bias"]
+        x = np.where(x > 0, x, np.expm1(np.minimum(x, 0)))  # ELU
+    return x @ p["mean"]["kernel"] + p["mean"]["bias"], p["log_std"]["log_std"]
+
+
+def numpy_log_prob(params, obs, action):
+    mean, log_std = numpy_actor(params, obs)
+    z = (np.asarray(action, np.float64) - mean) * np.exp(-log_std)
+    return np.sum(-0.5 * z**2 - log_std - 0.5 * np.log(2 * np.pi), axis=-1)
+
+
+def numpy_kl(params_old, params_new, obs):
+    """Mean KL(pi_old || pi_new) over obs [N, O] in float64 NumPy (diagonal Gaussians)."""
+    mean_old, log_std_old = numpy_actor(params_old, obs)
+    mean_new, log_std_new = numpy_actor(params_new, obs)
+    per_dim = (
+        log_std_new
+        - log_std_old
+        + (np.exp(2 * log_std_old) + (mean_old - mean_new) ** 2) / (2 * np.exp(2 * log_std_new))
+        - 0.5
+    )
+    return float(np.mean(np.sum(per_dim, axis=-1)))
 
 
 def planted_config(name: str, **train):
@@ -36,12 +66,13 @@ def planted_batch(
     key,
     agents: int = 2,
     reward_scale: float = 1.0,
-    cost_advantage_shift: float = 0.0,
+    cost_correlation: float = -0.5,
+    cost_scale: float = 1.0,
     cost_return: float = 0.0,
 ) -> Batch:
     """A `[T, B, A, ...]` batch: random normalised observations, actions sampled from the
-    policy at `actor_params` with their log-probs, random reward advantages times
-    `reward_scale`, cost advantages correlated with the reward ones plus a shift, and a
+    policy at `actor_params` with their log-probs, random reward advantages A_r times
+    `reward_scale`, cost advantages `cost_scale * (0.5 noise + cost_correlation * A_r)` and a
     constant cost-to-go `cost_return`."""
     keys = jax.random.split(key, 5)
     shape = (STEPS, ENVS, agents)
@@ -49,7 +80,8 @@ def planted_batch(
     out = algorithm.policy(actor_params, obs, obs)
     action = sample(keys[1], out.mean, out.log_std)
     reward_advantage = jax.random.normal(keys[2], shape) * reward_scale
-    cost_advantage = 0.5 * jax.random.normal(keys[3], shape) - 0.5 * reward_advantage
+    noise = jax.random.normal(keys[3], shape)
+    cost_advantage = cost_scale * (0.5 * noise + cost_correlation * reward_advantage)
     return Batch(
         obs=obs,
         obs_norm=obs,
@@ -61,7 +93,7 @@ def planted_batch(
         reward_advantage=reward_advantage,
         reward_target=jax.random.normal(keys[4], shape),
         reward_return=jnp.zeros(shape),
-        cost_advantage=cost_advantage + cost_advantage_shift,
+        cost_advantage=cost_advantage,
         cost_target=jax.random.normal(keys[3], shape),
         cost_return=jnp.full(shape, cost_return),
     )

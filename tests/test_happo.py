@@ -10,7 +10,7 @@ import tasrp  # noqa: F401  (before jax: sets the CPU XLA flag)
 import jax
 import numpy as np
 import pytest
-from hetero_batches import planted_batch, planted_config
+from hetero_batches import numpy_actor, numpy_log_prob, planted_batch, planted_config
 
 from tasrp.algos import build_algorithm
 from tasrp.algos.critics import make_optimizer
@@ -21,22 +21,6 @@ from tasrp.algos.sequential import agent_order, tree_take
 
 # A large learning rate and 4 epochs move each agent's ratios far from 1, so M matters.
 FAST = {"learning_rate": 3e-3, "update_epochs": 4}
-
-
-def numpy_actor(params, obs):
-    """GaussianActor in float64 NumPy: obs [N, O] -> (mean [N, act], log_std [act])."""
-    p = jax.tree_util.tree_map(lambda x: np.asarray(x, np.float64), params["params"])
-    x = np.asarray(obs, np.float64)
-    for layer in ("Dense_0", "Dense_1"):
-        x = x @ p["encoder"][layer]["kernel"] + p["encoder"][layer]["bias"]
-        x = np.where(x > 0, x, np.expm1(np.minimum(x, 0)))  # ELU
-    return x @ p["mean"]["kernel"] + p["mean"]["bias"], p["log_std"]["log_std"]
-
-
-def numpy_log_prob(params, obs, action):
-    mean, log_std = numpy_actor(params, obs)
-    z = (np.asarray(action, np.float64) - mean) * np.exp(-log_std)
-    return np.sum(-0.5 * z**2 - log_std - 0.5 * np.log(2 * np.pi), axis=-1)
 
 
 def leaves(tree):

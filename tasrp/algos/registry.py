@@ -11,6 +11,8 @@ from collections.abc import Callable
 
 from tasrp.algos.base import Algorithm
 from tasrp.algos.happo import build_happo
+from tasrp.algos.hatrpo import build_hatrpo
+from tasrp.algos.macpo import build_macpo
 from tasrp.algos.mappo import build_mappo
 from tasrp.algos.tasrp import build_tasrp
 from tasrp.config import ABLATION_FLAGS, ALGORITHM_NAMES, RunConfig
@@ -20,6 +22,8 @@ Builder = Callable[[RunConfig], Algorithm]
 ALGORITHMS: dict[str, Builder] = {
     "mappo": build_mappo,
     "happo": build_happo,
+    "hatrpo": build_hatrpo,
+    "macpo": build_macpo,
     **{name: build_tasrp for name in ABLATION_FLAGS},
 }
 
