@@ -148,3 +148,18 @@ def test_each_agent_acts_with_its_own_actor_on_its_own_observation(setup):
     init = build_algorithm(planted_config("happo")).init
     two = jax.eval_shape(lambda key: init(key, 55, 59), jax.random.PRNGKey(3))
     assert {leaf.shape[0] for leaf in jax.tree_util.tree_leaves(two.actor_params)} == {2}
+
+
+def test_update_vmapped_over_seeds_equals_the_seeds_one_by_one(setup):
+    other = setup.algorithm.init(jax.random.PRNGKey(9), 55, 60)
+    learners = jax.tree_util.tree_map(lambda a, b: np.stack([a, b]), setup.learner, other)
+    batches = jax.tree_util.tree_map(lambda x: np.stack([x, x[:, ::-1]]), setup.batch)
+    keys = np.stack([jax.random.PRNGKey(10), jax.random.PRNGKey(11)])
+    together, metrics = jax.jit(jax.vmap(setup.algorithm.update))(learners, batches, keys)
+    for seed in range(2):
+        def pick(tree, seed=seed):
+            return jax.tree_util.tree_map(lambda x: x[seed], tree)
+
+        alone, alone_metrics = setup.update(pick(learners), pick(batches), keys[seed])
+        assert_trees_close(pick(together), alone, rtol=2e-5, atol=2e-6)
+        assert_trees_close(pick(metrics), alone_metrics, rtol=1e-4, atol=1e-6)

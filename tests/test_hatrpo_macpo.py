@@ -172,3 +172,27 @@ def test_macpo_trains_a_cost_critic_and_hatrpo_has_none():
     before, after = cost_error(learner.critic_params), cost_error(updated.critic_params)
     assert after < 0.98 * before  # 4 Adam steps at lr 2e-4 on noise targets: a few per cent
     assert metrics["cost_value_loss"] > 0.0 and metrics["mean_cost_return"] == pytest.approx(3.0)
+
+
+@pytest.mark.parametrize("name", ["hatrpo", "macpo"])
+def test_update_vmapped_over_seeds_equals_the_seeds_one_by_one(name):
+    """Seed 0 takes the planted feasible step, seed 1 the no-step case (the line search's
+    while loop ends at different counts in one vmapped call)."""
+    algorithm, update = algorithm_and_update(name)
+    learner = initial_learner(name)
+    batches = [
+        planted_batch(algorithm, learner.actor_params, jax.random.PRNGKey(1), **kwargs)
+        for kwargs in ({"cost_return": 5.0}, {"reward_scale": 0.0, "cost_scale": 0.0})
+    ]
+    stacked = jax.tree_util.tree_map(lambda *xs: np.stack(xs), *batches)
+    learners = jax.tree_util.tree_map(lambda x: np.stack([x, x]), learner)
+    keys = np.stack([KEY, jax.random.PRNGKey(3)])
+    together, metrics = jax.jit(jax.vmap(algorithm.update))(learners, stacked, keys)
+    for seed in range(2):
+        alone, alone_metrics = update(learner, batches[seed], keys[seed])
+        got = jax.tree_util.tree_leaves(jax.tree_util.tree_map(lambda x, s=seed: x[s], together))
+        for a, b in zip(got, jax.tree_util.tree_leaves(alone), strict=True):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=2e-5, atol=2e-6)
+        for key, value in alone_metrics.items():
+            np.testing.assert_allclose(metrics[key][seed], value, rtol=1e-4, atol=1e-6)
+    assert float(metrics["accepted"][0]) == 1.0 and float(metrics["accepted"][1]) == 0.0
