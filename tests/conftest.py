@@ -39,3 +39,35 @@ def db(db_target: str) -> Iterator[Database]:
     database = open_database(db_target)
     yield database
     database.close()
+
+
+class SmokeRun:
+    """The smoke grid run once per test session through the real `tasrp run` entry point."""
+
+    def __init__(self, workdir, completed) -> None:
+        self.workdir = workdir
+        self.db = str(workdir / "results.db")
+        self.completed = completed
+
+
+@pytest.fixture(scope="session")
+def smoke_run(tmp_path_factory) -> SmokeRun:
+    """`tasrp run experiments/smoke.yaml --db results.db --workers 2 --json` in a fresh folder.
+
+    Training and evaluating the smoke grid is the slowest thing the suite does (minutes of
+    MJX compiles on 2 cores), so the platform and report end-to-end tests share one run.
+    """
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    workdir = tmp_path_factory.mktemp("smoke-grid")
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    env.pop("TASRP_DB", None)
+    env.pop("TASRP_CHECKPOINTS", None)
+    completed = subprocess.run(
+        [str(root / ".venv" / "bin" / "tasrp"), "run", str(root / "experiments" / "smoke.yaml"),
+         "--db", "results.db", "--workers", "2", "--json"],
+        cwd=workdir, env=env, capture_output=True, text=True, timeout=1800,
+    )
+    return SmokeRun(workdir, completed)

@@ -58,8 +58,8 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def test_run_status_export_on_the_smoke_grid(tmp_path):
-    done = _tasrp("run", str(SMOKE), "--db", "results.db", "--workers", "2", "--json", cwd=tmp_path)
+def test_run_status_export_on_the_smoke_grid(smoke_run):
+    tmp_path, done = smoke_run.workdir, smoke_run.completed
     assert done.returncode == 0, done.stderr[-3000:]
     report = json.loads(done.stdout)
     assert (report["added"], report["counts"]) == (

@@ -18,11 +18,10 @@ from reportdb import parse_markdown_table
 from typer.testing import CliRunner
 
 from tasrp.report import build
-from tasrp.report.cli import check_command, run_smoke_grid
+from tasrp.report.cli import check_command
 from tasrp.report.data import load_report_data
 
 ROOT = Path(__file__).resolve().parent.parent
-SMOKE = ROOT / "experiments" / "smoke.yaml"
 SCENARIOS = ("random", "blocking", "gate")
 
 pytestmark = [
@@ -32,9 +31,10 @@ pytestmark = [
 
 
 @pytest.fixture(scope="module")
-def smoke_db(tmp_path_factory) -> str:
-    """The smoke grid run through `tasrp run experiments/smoke.yaml --db ...` (subprocess)."""
-    return run_smoke_grid(SMOKE, tmp_path_factory.mktemp("smoke"))
+def smoke_db(smoke_run) -> str:
+    """The session's smoke grid, run through `tasrp run experiments/smoke.yaml` (conftest)."""
+    assert smoke_run.completed.returncode == 0, smoke_run.completed.stderr[-3000:]
+    return smoke_run.db
 
 
 @pytest.fixture(scope="module")
