@@ -1,5 +1,6 @@
-"""Learning at a tiny CPU budget: MAPPO and TASRP, trained on the pursuit env with obstacles
-switched off, clearly beat their untrained policy (docs/training.md gives the sizing)."""
+"""Learning at a tiny CPU budget: every algorithm of the main comparison (MAPPO, HAPPO, HATRPO,
+MACPO, TASRP), trained on the pursuit env with obstacles switched off, clearly beats its
+untrained policy by the same fixed margin (docs/training.md gives the sizing)."""
 
 import tasrp  # noqa: F401  (before jax: sets the CPU XLA flag)
 
@@ -67,7 +68,7 @@ def evaluation_return(trainer: Trainer, state, key) -> float:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algorithm", ["mappo", "tasrp"])
+@pytest.mark.parametrize("algorithm", ["mappo", "happo", "hatrpo", "macpo", "tasrp"])
 def test_training_clearly_beats_the_untrained_policy(algorithm):
     trainer = Trainer(learning_config(algorithm))
     state = trainer.init(seed_key(0))
