@@ -43,11 +43,22 @@ def provenance() -> dict[str, Any]:
     }
 
 
+def peak_memory_mib() -> float | None:
+    """Peak device memory in use so far in this process (MiB), where the backend reports it
+    (GPU); None on the CPU. Sizes measured in ascending order make it the peak of the latest."""
+    import jax
+
+    stats = jax.devices()[0].memory_stats() or {}
+    peak = stats.get("peak_bytes_in_use")
+    return None if peak is None else peak / 2**20
+
+
 def write_result(name: str, result: dict[str, Any]) -> Path:
     """Write `result` as JSON under $OUT (the device tool brings it back) or bench/results."""
     out = Path(os.environ.get("OUT", "bench/results"))
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{name}.json"
     path.write_text(json.dumps(result, indent=2))
-    print(json.dumps(result, indent=2))
+    rows = result.get("rows")
+    print(path, json.dumps(rows[-1] if rows else result), flush=True)
     return path

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 
 import tasrp  # noqa: F401  (sets the CPU XLA flag before the jax backend starts)
-from bench.common import provenance, write_result
+from bench.common import peak_memory_mib, provenance, write_result
 from tasrp.env import make_env
 from tasrp.env.batched import BatchedPursuitEnv
 
@@ -82,6 +82,7 @@ def measure(num_envs: int, scenario: str, noise: str, repeats: int) -> dict[str,
         "env_vmap_autoreset_steps_per_s": steps / t_per_env,
         "ratio_to_bare": t_bare / t_full,
         "done_fraction_per_step": resets,
+        "peak_gpu_mib": peak_memory_mib(),
     }
 
 
@@ -93,22 +94,18 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--name", default="env_throughput")
     args = parser.parse_args()
+    header = {
+        "benchmark": "env_throughput",
+        **provenance(),
+        "scenario": args.scenario,
+        "noise": args.noise,
+        "rollout": ROLLOUT,
+    }
     rows = []
     for n in args.envs:
-        row = measure(n, args.scenario, args.noise, args.repeats)
-        print(row, flush=True)
-        rows.append(row)
-    write_result(
-        args.name,
-        {
-            "benchmark": "env_throughput",
-            **provenance(),
-            "scenario": args.scenario,
-            "noise": args.noise,
-            "rollout": ROLLOUT,
-            "rows": rows,
-        },
-    )
+        rows.append(measure(n, args.scenario, args.noise, args.repeats))
+        # Written after every size, so a time limit that cuts a later size keeps the earlier.
+        write_result(args.name, {**header, "rows": rows})
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 
 import tasrp  # noqa: F401  (sets the CPU XLA flag before the jax backend starts)
-from bench.common import provenance, write_result
+from bench.common import peak_memory_mib, provenance, write_result
 from tasrp.algos.rollout import build_batch, collect_rollout
 from tasrp.config import ALGORITHM_NAMES, make_run_config
 from tasrp.train import Trainer, seed_key
@@ -103,6 +103,7 @@ def measure(algorithm: str, num_envs: int, seeds: int, chunk: int, repeats: int)
         "update_only_ms": 1e3 * t_update * seeds,
         "ceiling_share": seeds * (t_env + t_update) / t_iteration,
         "compile_s": compile_s,
+        "peak_gpu_mib": peak_memory_mib(),
     }
 
 
@@ -115,21 +116,17 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--name", default=None, help="result file stem")
     args = parser.parse_args()
+    header = {
+        "benchmark": "train_throughput",
+        **provenance(),
+        "algorithm": args.algorithm,
+        "chunk": args.chunk,
+    }
     rows = []
     for num_envs in args.num_envs:
-        row = measure(args.algorithm, num_envs, args.seeds, args.chunk, args.repeats)
-        print(row, flush=True)
-        rows.append(row)
-    write_result(
-        args.name or f"train_throughput_{args.algorithm}",
-        {
-            "benchmark": "train_throughput",
-            **provenance(),
-            "algorithm": args.algorithm,
-            "chunk": args.chunk,
-            "rows": rows,
-        },
-    )
+        rows.append(measure(args.algorithm, num_envs, args.seeds, args.chunk, args.repeats))
+        # Written after every size, so a time limit that cuts a later size keeps the earlier.
+        write_result(args.name or f"train_throughput_{args.algorithm}", {**header, "rows": rows})
 
 
 if __name__ == "__main__":

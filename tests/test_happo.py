@@ -15,7 +15,14 @@ from hetero_batches import numpy_actor, numpy_log_prob, planted_batch, planted_c
 from tasrp.algos import build_algorithm
 from tasrp.algos.critics import make_optimizer
 from tasrp.algos.happo import build_happo, happo_agent_step
-from tasrp.algos.heterogeneous import agent_key, agent_view, split_update_key, stacked_actors
+from tasrp.algos.heterogeneous import (
+    StackedActors,
+    agent_key,
+    agent_view,
+    split_update_key,
+    stacked_actors,
+)
+from tasrp.algos.networks import GaussianActor
 from tasrp.algos.ppo import flatten_batch, normalize_advantages
 from tasrp.algos.sequential import agent_order, tree_take
 
@@ -163,3 +170,20 @@ def test_update_vmapped_over_seeds_equals_the_seeds_one_by_one(setup):
         alone, alone_metrics = setup.update(pick(learners), pick(batches), keys[seed])
         assert_trees_close(pick(together), alone, rtol=2e-5, atol=2e-6)
         assert_trees_close(pick(metrics), alone_metrics, rtol=1e-4, atol=1e-6)
+
+
+def test_stacked_actor_init_is_each_agents_own_init_at_the_paper_width():
+    """Agent i's initial parameters are `actor.init` on the i-th split key, at Table 5's
+    [256, 256] (the width at which a vmapped init never returned on the CPU)."""
+    actor = GaussianActor(hidden_sizes=(256, 256), action_size=4, init_log_std=-0.5)
+    key = jax.random.PRNGKey(7)
+    stacked = StackedActors(actor, num_agents=2).init(key, obs_size=55)
+    sample = jax.numpy.zeros((1, 55))
+    for i, agent_key_i in enumerate(jax.random.split(key, 2)):
+        own = actor.init(agent_key_i, sample)
+        mine = jax.tree_util.tree_map(lambda leaf, i=i: leaf[i], stacked)
+        pairs = zip(jax.tree_util.tree_leaves(own), jax.tree_util.tree_leaves(mine), strict=True)
+        for a, b in pairs:
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    first, second = (jax.tree_util.tree_map(lambda leaf, i=i: leaf[i], stacked) for i in (0, 1))
+    assert not np.allclose(first["params"]["mean"]["kernel"], second["params"]["mean"]["kernel"])

@@ -89,10 +89,18 @@ class StackedActors:
     num_agents: int
 
     def init(self, key: Array, obs_size: int) -> Any:
-        """Independent initial parameters per agent (leaves `[A, ...]`)."""
+        """Independent initial parameters per agent (leaves `[A, ...]`).
+
+        One `init` per agent, then stacked, rather than a vmapped init (which batches the
+        orthogonal initialiser's QR decompositions): on the CPU with jaxlib 0.10.2, the training
+        program's init with a vmapped actor init at [256, 256] never returned (CPU idle) in
+        every trial, and ran with the legacy runtime (`--xla_cpu_use_thunk_runtime=false`) or
+        with this per-agent init.
+        """
         sample = jnp.zeros((1, obs_size), jnp.float32)
         keys = jax.random.split(key, self.num_agents)
-        return jax.vmap(lambda k: self.actor.init(k, sample))(keys)
+        per_agent = [self.actor.init(keys[i], sample) for i in range(self.num_agents)]
+        return jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves), *per_agent)
 
     def distribution(self, agent_params: Any, obs_norm: Array) -> tuple[Array, Array]:
         """One agent's Gaussian: obs_norm `[N, O]` -> (mean `[N, act]`, log_std `[N, act]`)."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
@@ -11,10 +12,12 @@ env_app = typer.Typer(help="Inspect the pursuit environment.", no_args_is_help=T
 
 @env_app.command("show")
 def show_command(
-    scenario: str = typer.Option("gate", help="mixed, random, blocking or gate."),
-    seed: int = typer.Option(0, help="Key of the episode to draw."),
-    steps: int = typer.Option(250, min=1, max=1000, help="Actions in the 3-D rollout."),
-    out: Path = typer.Option(Path("reports/env"), help="Folder for the PNG and PDF files."),
+    scenario: Annotated[str, typer.Option(help="mixed, random, blocking or gate.")] = "gate",
+    seed: Annotated[int, typer.Option(help="Key of the episode to draw.")] = 0,
+    steps: Annotated[int, typer.Option(min=1, max=1000, help="Actions in the 3-D rollout.")] = 250,
+    out: Annotated[Path, typer.Option(help="Folder for the PNG and PDF files.")] = Path(
+        "reports/env"
+    ),
 ) -> None:
     """Draw one layout from above and a short 3-D rollout (UAVs, target, cylinders, arena).
 

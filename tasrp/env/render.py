@@ -79,7 +79,8 @@ def show(scenario: str, seed: int, out_dir: Path, steps: int = 250) -> dict[str,
     )
     stem = f"{scenario}-seed{seed}"
     written = {}
-    for kind, fig in (("layout", build_figure7([layout])), ("rollout", build_figure8([trajectory]))):
+    figures = (("layout", build_figure7([layout])), ("rollout", build_figure8([trajectory])))
+    for kind, fig in figures:
         for suffix, p in write_figure(fig, out_dir, f"{stem}-{kind}").items():
             written[f"{kind}.{suffix}"] = p
     return written
