@@ -591,6 +591,56 @@ def db_current(db: DbOption = "tasrp.db", as_json: JsonOption = False) -> None:
         typer.echo(f"{result['database']}: revision {revision}, this tasrp's head {result['head']}")
 
 
+@db_app.command("merge")
+def db_merge(
+    source: Annotated[str, typer.Argument(help="Database to read (a device session's).")],
+    into: Annotated[str, typer.Option(help="Database to write.")] = "registry/results.db",
+    source_checkpoints: Annotated[
+        Path, typer.Option(help="The source's checkpoint folder (<config_hash>/ per run).")
+    ] = Path("checkpoints"),
+    artifacts: Annotated[
+        Path, typer.Option(help="Where the merged runs' trajectory files are copied.")
+    ] = Path("registry/artifacts"),
+    as_json: JsonOption = False,
+) -> None:
+    """Copy the finished runs of SOURCE, with their curves, evaluations and trajectories,
+    into --into (created if missing). Runs already done there are left alone, so merging
+    twice changes nothing. Trajectory paths are stored relative to the current folder.
+
+    Example: tasrp db merge /tmp/session/tasrp.db --source-checkpoints /tmp/session/checkpoints
+    """
+    from tasrp.merge import MergeError, merge_database
+    from tasrp.store.database import database_url, sqlite_path
+
+    target_file = sqlite_path(database_url(into))
+    if target_file is not None:
+        target_file.parent.mkdir(parents=True, exist_ok=True)
+    source_db = _open(source)
+    target_db = _open(into, create=True)
+    try:
+        report = merge_database(source_db, target_db, source_checkpoints, artifacts, Path.cwd())
+    except MergeError as err:
+        _fail(str(err))
+    finally:
+        source_db.close()
+        target_db.close()
+    result = {
+        "source": source_db.url,
+        "target": target_db.url,
+        "merged": len(report.merged),
+        "already_there": len(report.already_there),
+        "not_done": report.not_done,
+        "experiments": report.experiments,
+    }
+    if as_json:
+        _print_json(result)
+    else:
+        typer.echo(
+            f"{result['merged']} run(s) merged into {result['target']}, "
+            f"{result['already_there']} already there, {result['not_done']} not done left behind"
+        )
+
+
 def register_subcommands(main: typer.Typer) -> None:
     """Attach the commands owned by other modules: `env`, `report` and `check`."""
     with _stdout_to_stderr():

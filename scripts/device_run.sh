@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# One device command of a grid that takes several (issue 7; docs/gpu.md "Long grids").
+# Resumes from the carried state, runs the grid's workers for at most BUDGET seconds, then
+# stops them (each checkpoints its run and puts it back in the queue) and packs the state
+# into $OUT. Runs continue exactly where they stopped in the next command.
+#
+#   device run, carrying .whl and .device_state:
+#     TASRP_COMMIT=<sha> bash scripts/gpu.sh bash scripts/device_run.sh experiments/paper-main.yaml 420
+#   then here:
+#     bash scripts/device_collect.sh <files_at>
+#
+# BUDGET leaves room, inside the 600 s command, for the wheels (~30 s), an evaluation that
+# is under way when the stop comes (it is not cut), and packing.
+set -uo pipefail
+cd "$(dirname "$0")/.."
+GRID=${1:?grid spec}
+BUDGET=${2:?seconds}
+NAME=$(python3 -c "import sys, yaml; print(yaml.safe_load(open(sys.argv[1]))['name'])" "$GRID")
+STATE=.device_state/$NAME/state.tar.gz
+WORK=/tmp/tasrp-work  # the same path in every command: recorded artifact paths stay valid
+mkdir -p "$WORK"
+if [ -f "$STATE" ]; then python3 scripts/device_state.py unpack "$STATE" "$WORK"; fi
+started=$(date +%s)
+# SIGINT makes `tasrp run` send SIGTERM to its workers and wait for their checkpoints.
+timeout -s INT -k 150 "$BUDGET" python3 -m tasrp.cli run "$GRID" --db "$WORK/tasrp.db" \
+  --checkpoints "$WORK/checkpoints" --log-dir "$WORK/logs" --json > "$OUT/run-$NAME.json"
+echo "tasrp run: exit $? after $(( $(date +%s) - started )) s"
+python3 -m tasrp.cli runs list --db "$WORK/tasrp.db" --experiment "$NAME" --json \
+  > "$OUT/runs-$NAME.json"
+python3 scripts/device_state.py pack "$WORK" "$OUT/state-$NAME.tar.gz"
+cat "$WORK"/logs/*.log > "$OUT/workers-$NAME.log" 2>/dev/null
+tail -n 20 "$OUT/workers-$NAME.log"

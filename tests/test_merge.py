@@ -1,0 +1,137 @@
+"""Merging a device session's database into the committed one, and the state packed between
+device commands (scripts/device_state.py), on the session's real smoke-grid run."""
+
+from __future__ import annotations
+
+import importlib.util
+import shutil
+import sqlite3
+import subprocess
+import tarfile
+from pathlib import Path
+
+import pytest
+
+from tasrp.report.data import load_report_data
+
+ROOT = Path(__file__).resolve().parent.parent
+TASRP = str(ROOT / ".venv" / "bin" / "tasrp")
+
+pytestmark = pytest.mark.slow
+
+
+def _load_device_state():
+    spec = importlib.util.spec_from_file_location("device_state", ROOT / "scripts/device_state.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def tasrp(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [TASRP, *args], cwd=cwd, capture_output=True, text=True, timeout=300,
+        env={"PATH": "/usr/bin:/bin", "JAX_PLATFORMS": "cpu"},
+    )
+
+
+def counts(db: Path, table: str) -> dict[str, int]:
+    """Rows of `table` per run config hash."""
+    with sqlite3.connect(db) as connection:
+        rows = connection.execute(
+            f"SELECT r.config_hash, count(t.id) FROM runs r JOIN {table} t ON t.run_id = r.id "
+            "GROUP BY r.config_hash"
+        ).fetchall()
+    return dict(rows)
+
+
+@pytest.fixture
+def source(smoke_run, tmp_path) -> Path:
+    """A copy of the smoke grid's folder (database and checkpoints), as a device leaves it."""
+    assert smoke_run.completed.returncode == 0, smoke_run.completed.stderr[-3000:]
+    copy = tmp_path / "session"
+    shutil.copytree(smoke_run.workdir, copy, ignore=shutil.ignore_patterns("runs"))
+    return copy
+
+
+def test_merge_copies_done_runs_with_their_results_once(source, tmp_path):
+    project = tmp_path / "project"
+    project.mkdir()
+    args = ("db", "merge", str(source / "results.db"), "--into", "registry/results.db",
+            "--source-checkpoints", str(source / "checkpoints"), "--artifacts",
+            "registry/artifacts")
+    first = tasrp(*args, cwd=project)
+    assert first.returncode == 0, first.stderr
+    assert "2 run(s) merged" in first.stdout and "0 not done" in first.stdout
+    target = project / "registry" / "results.db"
+    for table in ("evaluations", "curves"):
+        assert counts(target, table) == counts(source / "results.db", table)
+        assert all(n > 0 for n in counts(target, table).values())
+    with sqlite3.connect(target) as connection:
+        paths = [row[0] for row in connection.execute("SELECT path FROM artifacts")]
+        members = connection.execute(
+            "SELECT e.name, count(*) FROM experiment_runs m JOIN experiments e "
+            "ON e.id = m.experiment_id GROUP BY e.name"
+        ).fetchall()
+    assert members == [("smoke", 2)]
+    assert len(paths) == 6 and all(p.startswith("registry/artifacts/") for p in paths)
+    report = load_report_data(f"sqlite:///{target}", artifact_root=project)
+    assert len(report.trajectories) == 6 and not report.trajectory_problems
+
+    again = tasrp(*args, cwd=project)
+    assert again.returncode == 0, again.stderr
+    assert "0 run(s) merged" in again.stdout and "2 already there" in again.stdout
+    assert counts(target, "evaluations") == counts(source / "results.db", "evaluations")
+
+
+def test_merge_leaves_unfinished_runs_behind(source, tmp_path):
+    queued = tasrp("run", str(ROOT / "experiments/quickstart.yaml"), "--db", "results.db",
+                   "--queue-only", cwd=source)
+    assert queued.returncode == 0, queued.stderr
+    outside = tasrp("db", "merge", "results.db", "--into", str(tmp_path / "t.db"),
+                    "--artifacts", str(tmp_path / "a"), cwd=source)
+    assert outside.returncode != 0 and "not inside" in outside.stderr
+    assert not (tmp_path / "a").exists()
+    merged = tasrp("db", "merge", "results.db", "--into", str(tmp_path / "t.db"),
+                   "--artifacts", "merged", "--json", cwd=source)
+    assert merged.returncode == 0, merged.stderr
+    with sqlite3.connect(source / "results.db") as connection:
+        not_done = connection.execute("SELECT count(*) FROM runs WHERE status != 'done'").fetchone()
+    assert not_done[0] > 0 and f'"not_done": {not_done[0]}' in merged.stdout
+    assert '"merged": 2' in merged.stdout
+
+
+def test_merge_names_a_missing_trajectory_and_writes_no_part_of_that_run(source, tmp_path):
+    victim = next((source / "checkpoints").glob("*/trajectory-gate.npz"))
+    victim.unlink()
+    target = tmp_path / "t.db"
+    failed = tasrp("db", "merge", "results.db", "--into", str(target), "--artifacts",
+                   "merged", cwd=source)
+    assert failed.returncode != 0
+    assert victim.parent.name[:12] in failed.stderr and "missing" in failed.stderr
+    with sqlite3.connect(target) as connection:
+        hashes = {row[0] for row in connection.execute("SELECT config_hash FROM runs")}
+    assert victim.parent.name not in hashes
+
+
+def test_device_state_round_trip_keeps_resumable_state_and_drops_final_states(source, tmp_path):
+    device_state = _load_device_state()
+    (source / "tasrp.db").write_bytes((source / "results.db").read_bytes())
+    unfinished = source / "checkpoints" / ("f" * 64)
+    unfinished.mkdir()
+    (unfinished / "latest.msgpack").write_bytes(b"resume me")
+    archive = tmp_path / "out" / "state.tar.gz"
+    members = device_state.pack(source, archive)
+    with tarfile.open(archive) as tar:
+        names = set(tar.getnames())
+    assert names == set(members)
+    assert f"checkpoints/{'f' * 64}/latest.msgpack" in names
+    done_finals = [n for n in names if n.endswith("latest.msgpack") and "f" * 64 not in n]
+    assert done_finals == []
+    assert sum(n.endswith(".npz") for n in names) == 6 and "tasrp.db" in names
+
+    work = tmp_path / "work"
+    device_state.unpack(archive, work)
+    assert (work / "checkpoints" / ("f" * 64) / "latest.msgpack").read_bytes() == b"resume me"
+    with sqlite3.connect(work / "tasrp.db") as connection:
+        done = connection.execute("SELECT count(*) FROM runs WHERE status = 'done'").fetchone()
+    assert done == (2,)
