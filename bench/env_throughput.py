@@ -34,7 +34,9 @@ def best_time(fn, arg, repeats: int) -> float:
     return min(times)
 
 
-def measure(num_envs: int, scenario: str, noise: str, repeats: int) -> dict[str, float]:
+def measure(
+    num_envs: int, scenario: str, noise: str, repeats: int, per_env_reset: bool
+) -> dict[str, float]:
     env = make_env(scenario=scenario, noise=noise)
     batched = BatchedPursuitEnv(env, num_envs)
     state = jax.jit(batched.reset)(jax.random.PRNGKey(0))
@@ -73,17 +75,18 @@ def measure(num_envs: int, scenario: str, noise: str, repeats: int) -> dict[str,
     steps = num_envs * ROLLOUT
     t_bare = best_time(bare, state.pipeline_state, repeats)
     t_full = best_time(full, state, repeats)
-    t_per_env = best_time(per_env, state, repeats)
     resets = float(full(state)[1].sum()) / steps
-    return {
+    row = {
         "num_envs": num_envs,
         "bare_mjx_steps_per_s": steps / t_bare,
         "env_steps_per_s": steps / t_full,
-        "env_vmap_autoreset_steps_per_s": steps / t_per_env,
         "ratio_to_bare": t_bare / t_full,
         "done_fraction_per_step": resets,
         "peak_gpu_mib": peak_memory_mib(),
     }
+    if per_env_reset:
+        row["env_vmap_autoreset_steps_per_s"] = steps / best_time(per_env, state, repeats)
+    return row
 
 
 def main() -> None:
@@ -93,6 +96,11 @@ def main() -> None:
     parser.add_argument("--noise", default="clean")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--name", default="env_throughput")
+    parser.add_argument(
+        "--per-env-reset",
+        action="store_true",
+        help="also time vmap(env.step), every env drawing its reset layout each step",
+    )
     args = parser.parse_args()
     header = {
         "benchmark": "env_throughput",
@@ -103,7 +111,7 @@ def main() -> None:
     }
     rows = []
     for n in args.envs:
-        rows.append(measure(n, args.scenario, args.noise, args.repeats))
+        rows.append(measure(n, args.scenario, args.noise, args.repeats, args.per_env_reset))
         # Written after every size, so a time limit that cuts a later size keeps the earlier.
         write_result(args.name, {**header, "rows": rows})
 

@@ -36,7 +36,9 @@ def best_time(fn: Callable[[], Any], repeats: int) -> float:
     return min(times)
 
 
-def measure(algorithm: str, num_envs: int, seeds: int, chunk: int, repeats: int) -> dict:
+def measure(
+    algorithm: str, num_envs: int, seeds: int, chunk: int, repeats: int, ceiling: bool = True
+) -> dict:
     config = make_run_config(algorithm, train={"num_envs": num_envs})
     trainer = Trainer(config)
     program = trainer.program
@@ -53,6 +55,19 @@ def measure(algorithm: str, num_envs: int, seeds: int, chunk: int, repeats: int)
     compile_s = time.perf_counter() - start
     state, _ = compiled(state)  # one untimed call: allocations settle
     t_chunk = best_time(lambda: compiled(state), repeats)
+    t_iteration = t_chunk / chunk
+    steps = seeds * num_envs * horizon
+    row = {
+        "num_envs": num_envs,
+        "seeds": seeds,
+        "rollout": horizon,
+        "env_steps_per_s": steps / t_iteration,
+        "iteration_ms": 1e3 * t_iteration,
+        "compile_s": compile_s,
+        "peak_gpu_mib": peak_memory_mib(),
+    }
+    if not ceiling:
+        return row
 
     # The pieces, on one seed.
     single = trainer.seed_states(state)[0] if per_seed else state
@@ -91,19 +106,10 @@ def measure(algorithm: str, num_envs: int, seeds: int, chunk: int, repeats: int)
     t_env = best_time(lambda: env_only(single.env_state), repeats)
     t_update = best_time(lambda: update(single.learner, batch, single.key), repeats)
 
-    t_iteration = t_chunk / chunk
-    steps = seeds * num_envs * horizon
-    return {
-        "num_envs": num_envs,
-        "seeds": seeds,
-        "rollout": horizon,
-        "env_steps_per_s": steps / t_iteration,
-        "iteration_ms": 1e3 * t_iteration,
+    return row | {
         "env_only_ms": 1e3 * t_env * seeds,
         "update_only_ms": 1e3 * t_update * seeds,
         "ceiling_share": seeds * (t_env + t_update) / t_iteration,
-        "compile_s": compile_s,
-        "peak_gpu_mib": peak_memory_mib(),
     }
 
 
@@ -115,6 +121,12 @@ def main() -> None:
     parser.add_argument("--chunk", type=int, default=10, help="iterations per jitted call")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--name", default=None, help="result file stem")
+    parser.add_argument(
+        "--no-ceiling",
+        dest="ceiling",
+        action="store_false",
+        help="skip timing the env and the update alone (three fewer compiles per size)",
+    )
     args = parser.parse_args()
     header = {
         "benchmark": "train_throughput",
@@ -124,7 +136,9 @@ def main() -> None:
     }
     rows = []
     for num_envs in args.num_envs:
-        rows.append(measure(args.algorithm, num_envs, args.seeds, args.chunk, args.repeats))
+        rows.append(
+            measure(args.algorithm, num_envs, args.seeds, args.chunk, args.repeats, args.ceiling)
+        )
         # Written after every size, so a time limit that cuts a later size keeps the earlier.
         write_result(args.name or f"train_throughput_{args.algorithm}", {**header, "rows": rows})
 

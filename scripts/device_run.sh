@@ -22,7 +22,7 @@ mkdir -p "$WORK"
 if [ -f "$STATE" ]; then python3 scripts/device_state.py unpack "$STATE" "$WORK"; fi
 started=$(date +%s)
 # SIGINT makes `tasrp run` send SIGTERM to its workers and wait for their checkpoints.
-timeout -s INT -k 150 "$BUDGET" python3 -m tasrp.cli run "$GRID" --db "$WORK/tasrp.db" \
+timeout -s INT -k 100 "$BUDGET" python3 -m tasrp.cli run "$GRID" --db "$WORK/tasrp.db" \
   --checkpoints "$WORK/checkpoints" --log-dir "$WORK/logs" --json > "$OUT/run-$NAME.json"
 echo "tasrp run: exit $? after $(( $(date +%s) - started )) s"
 python3 -m tasrp.cli runs list --db "$WORK/tasrp.db" --experiment "$NAME" --json \
