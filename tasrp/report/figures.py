@@ -25,6 +25,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
+from matplotlib.ticker import EngFormatter
 
 from tasrp.report import paper_values as pv
 
@@ -164,26 +165,46 @@ def curve_band(runs_curves: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.nd
 def _plot_curves(ax: Axes, curves: pd.DataFrame, metric: str, algorithms: Sequence[str]) -> list:
     """Draw each algorithm's mean curve with a ±1 std band; return the absent algorithms."""
     missing = []
-    for algorithm in algorithms:
+    for index, algorithm in enumerate(algorithms):
         mine = curves[(curves["algorithm"] == algorithm) & (curves["metric"] == metric)]
         if mine.empty:
             missing.append(algorithm)
             continue
         steps, mean, std, n_runs = curve_band(mine)
         colour = PALETTE[algorithm]
-        ax.plot(steps, mean, color=colour, lw=1.5,
+        layer = _layer(index, len(algorithms))
+        ax.plot(steps, mean, color=colour, lw=2.0 if index == 0 else 1.4, zorder=layer,
                 label=f"{_algorithm_label(algorithm)} (n={n_runs})")
         if n_runs > 1:
             low, high = mean - std, mean + std
             if metric in pv.RATE_METRICS:  # a rate band beyond [0, 1] would show impossible values
                 low, high = np.clip(low, 0.0, 1.0), np.clip(high, 0.0, 1.0)
-            ax.fill_between(steps, low, high, color=colour, alpha=0.2, lw=0)
+            ax.fill_between(steps, low, high, color=colour, alpha=0.2, lw=0, zorder=layer - 0.5)
     ax.set_xlabel(STEP_AXIS_LABEL)
     ax.set_ylabel(METRIC_AXIS_LABELS.get(metric, metric))
-    ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
+    ax.xaxis.set_major_formatter(EngFormatter(sep=""))  # 400M rather than an offset 1e8
+    _value_limits(ax, metric)
     ax.grid(alpha=0.3)
     _legend_or_note(ax, ax.get_lines(), missing, loc="best")
     return missing
+
+
+COUNT_METRICS = ("collision_rate", "collisions", "inter_uav_collisions")
+
+
+def _layer(index: int, count: int) -> float:
+    """zorder of the index-th algorithm: the first (TASRP, ours) on top, so that an equal
+    curve of a baseline cannot hide it."""
+    return 2.0 + count - index
+
+
+def _value_limits(ax: Axes, metric: str) -> None:
+    """Rates on the whole [0, 1] range, counts from 0: panels compare at a glance and a flat
+    zero line is not shown on a negative axis."""
+    if metric in pv.RATE_METRICS:
+        ax.set_ylim(-0.02, 1.02)
+    elif metric in COUNT_METRICS:
+        ax.set_ylim(bottom=0.0, top=max(ax.get_ylim()[1], 0.05))
 
 
 def _curve_figure(
@@ -318,10 +339,15 @@ def _collision_bars(ax: Axes, evaluations: pd.DataFrame, algorithms: Sequence[st
         heights = [per_scenario[s] for s in pv.SCENARIO_ORDER if s in per_scenario.index]
         ax.bar(xs, heights, width=width, color=PALETTE[algorithm],
                label=_algorithm_label(algorithm))
+        if not any(heights):  # a zero bar is invisible: mark where it stands
+            ax.scatter(xs, heights, marker="_", s=120, color=PALETTE[algorithm], zorder=3,
+                       clip_on=False)
     ax.set_xticks(range(len(pv.SCENARIO_ORDER)), [f"{s}" for s in pv.SCENARIO_ORDER])
+    ax.set_xlim(-0.5, len(pv.SCENARIO_ORDER) - 0.5)
     ax.set_xlabel("validation scenario")
     ax.set_ylabel("inter-UAV collisions per run (count over all rounds)")
     ax.set_title("(d) Validation inter-UAV collisions (clean)")
+    _value_limits(ax, "inter_uav_collisions")
     _legend_or_note(ax, ax.get_legend_handles_labels()[0], missing, loc="best")
     return missing
 
@@ -335,15 +361,16 @@ def _scatter_tradeoff(
     """One point per evaluation round: crash rate (x) vs success rate (y), colour by
     algorithm, marker by validation scenario. Returns the absent algorithms."""
     missing = []
-    for algorithm in algorithms:
+    for index, algorithm in enumerate(algorithms):
         mine = evaluations[evaluations["algorithm"] == algorithm]
         if mine.empty:
             missing.append(algorithm)
             continue
         for scenario, marker in SCENARIO_MARKERS.items():
             rows = mine[mine["scenario"] == scenario]
-            ax.scatter(rows[crash_metric], rows["success_rate"], s=14, marker=marker,
-                       color=PALETTE[algorithm], alpha=0.7, linewidths=0)
+            ax.scatter(rows[crash_metric], rows["success_rate"], s=36, marker=marker,
+                       color=PALETTE[algorithm], alpha=0.75, edgecolors="white",
+                       linewidths=0.4, zorder=_layer(index, len(algorithms)))
     ax.set_xlabel(METRIC_AXIS_LABELS[crash_metric])
     ax.set_ylabel(METRIC_AXIS_LABELS["success_rate"])
     ax.set_xlim(-0.02, 1.02)
@@ -508,6 +535,7 @@ def build_figure8(trajectories: Sequence[TrajectoryView]) -> ReportFigure:
             colour = ENTITY_COLOURS.get(key, "0.2")
             ax.plot(path[:, 0], path[:, 1], path[:, 2], color=colour, lw=1.4, label=label)
             ax.scatter(*path[0], color=colour, marker="o", s=18)
+            ax.scatter(*path[-1], color=colour, marker="x", s=24)
         limit = view.arena_radius * 1.05
         ax.set_xlim(-limit, limit)
         ax.set_ylim(-limit, limit)
@@ -517,7 +545,9 @@ def build_figure8(trajectories: Sequence[TrajectoryView]) -> ReportFigure:
         ax.set_zlabel("z (m)")
         ax.set_title(_panel_title(index, view.scenario))
         ax.set_box_aspect(None, zoom=0.82)  # room for the z label inside the panel
-        ax.legend(fontsize=7, loc="upper left")
+        ends = [Line2D([], [], ls="", marker="o", color="0.3", label="start"),
+                Line2D([], [], ls="", marker="x", color="0.3", label="end")]
+        ax.legend(handles=ax.get_legend_handles_labels()[0] + ends, fontsize=7, loc="upper left")
     return ReportFigure("figure8", caption, figure, (), ())
 
 
