@@ -1,8 +1,9 @@
 """Reproducibility capture for a run: code version, packages, Python, device.
 
-Stored with each attempt (tasrp.queue.record_provenance). The git commit comes from the
-checkout the package was imported from; an installed copy without git (a Docker image)
-reads TASRP_GIT_COMMIT and TASRP_GIT_DIRTY, set at image build time.
+Stored with each attempt (tasrp.queue.record_provenance). The git commit comes from
+TASRP_GIT_COMMIT and TASRP_GIT_DIRTY where they are set (a Docker image's build arguments;
+scripts/gpu.sh on the GPU machine, whose copy of the tree may carry a stale .git), else from
+the checkout the package was imported from.
 """
 
 from __future__ import annotations
@@ -67,16 +68,20 @@ def _git(*args: str) -> str | None:
 
 
 def git_state() -> tuple[str | None, bool | None]:
-    """(commit, dirty) of the checkout holding this package, else from the environment.
+    """(commit, dirty): TASRP_GIT_COMMIT / TASRP_GIT_DIRTY when the commit is set, else the
+    checkout holding this package, else (None, None).
 
     Dirty means tracked or untracked changes under tasrp/ or pyproject.toml.
     """
+    declared = os.environ.get("TASRP_GIT_COMMIT") or None  # empty: not recorded at build time
+    if declared is not None:
+        dirty = os.environ.get("TASRP_GIT_DIRTY") or None
+        return declared, None if dirty is None else dirty == "1"
     commit = _git("rev-parse", "HEAD")
     if commit is not None:
         changes = _git("status", "--porcelain", "--", *_CODE_PATHS)
         return commit.strip(), None if changes is None else bool(changes.strip())
-    dirty = os.environ.get("TASRP_GIT_DIRTY") or None  # empty: not recorded at build time
-    return os.environ.get("TASRP_GIT_COMMIT") or None, None if dirty is None else dirty == "1"
+    return None, None
 
 
 def package_versions(names: tuple[str, ...] = TRACKED_PACKAGES) -> dict[str, str]:

@@ -248,6 +248,14 @@ def test_provenance_without_git_reads_the_image_build_variables(monkeypatch, tmp
     assert git_state() == (None, None)
 
 
+def test_declared_commit_wins_over_the_checkouts_git(monkeypatch):
+    """On the GPU machine the copied tree may hold a stale .git: the commit scripts/gpu.sh
+    declares is what ran."""
+    monkeypatch.setenv("TASRP_GIT_COMMIT", "88f815b")
+    monkeypatch.setenv("TASRP_GIT_DIRTY", "0")
+    assert git_state() == ("88f815b", False)
+
+
 def test_package_versions_skip_what_is_not_installed():
     versions = package_versions(("sqlalchemy", "no-such-distribution-tasrp"))
     assert list(versions) == ["sqlalchemy"]
