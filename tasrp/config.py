@@ -305,6 +305,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "eval.instances": (1, 1_048_576),
     "eval.seed": (0, 2**31 - 1),
     "env.episode_actions": (1, 100_000),
+    "env.cost_shaping_weight": (0.0, 100.0),
     "tasrp.cost_budget": (0.0, 1e6),
     "trust_region.max_kl": (1e-8, 10.0),
 }

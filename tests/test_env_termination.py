@@ -92,9 +92,8 @@ def test_planted_state_raises_exactly_its_flag(planted_step, case):
 def test_failure_ends_the_episode_for_both_uavs(planted_step):
     names, before, after = planted_step
     i = names.index("inside_cylinder")  # only UAV 0 crashed
-    weights = ENV.weights
     # Both UAVs take the crash penalty and the failure cost.
-    assert (after.reward[i] < -weights.crash + 1.0).all()
+    assert (after.reward[i] < -ENV.params.reward_crash + 1.0).all()
     assert (after.info["cost"][i] >= 1.0).all()
     # The next state is a fresh episode for both: step 0, new layout, new level starts at rest.
     assert int(after.info["step"][i]) == 0

@@ -22,13 +22,12 @@ from tasrp.env.params import NOISE_MODES, SCENARIOS, EnvParams
 
 if TYPE_CHECKING:
     from tasrp.env.pursuit import PursuitEnv
-    from tasrp.env.reward import RewardWeights
 
-__all__ = ["EnvParams", "PursuitEnv", "RewardWeights", "make_env", "SCENARIOS", "NOISE_MODES"]
+__all__ = ["EnvParams", "PursuitEnv", "make_env", "SCENARIOS", "NOISE_MODES"]
 
 # jax, brax and mujoco load only when the environment itself is needed, so that
 # validating a grid or `tasrp --help` stays fast.
-_LAZY = {"PursuitEnv": "tasrp.env.pursuit", "RewardWeights": "tasrp.env.reward"}
+_LAZY = {"PursuitEnv": "tasrp.env.pursuit"}
 
 
 def __getattr__(name: str) -> Any:

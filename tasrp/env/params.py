@@ -84,6 +84,19 @@ class EnvParams:
     teammate_safe_distance: float = 0.20  # d_min (cost)
     teammate_collision_distance: float = 0.10  # d_col (termination)
 
+    # Per-agent reward and safety cost (tasrp.env.reward; the paper gives no formula, SPEC §3).
+    # Part of the run config, so a calibrated choice changes the run's identity.
+    reward_progress: float = 5.0  # per m of distance to the target closed
+    reward_proximity: float = 0.02
+    reward_proximity_length: float = 0.5  # m
+    reward_capture: float = 0.2  # per action within r_c
+    reward_crash: float = 5.0
+    reward_body_rate: float = 2e-4  # per (rad/s)^2
+    reward_thrust: float = 0.01  # per (u_T - u_hover)^2
+    cost_obstacle_distance: float = 0.3  # m: obstacle surface closer than this costs
+    cost_boundary_margin: float = 0.2  # m: boundary margin below this costs
+    cost_shaping_weight: float = 1.0  # scales the shaped term in [0, 1); failures cost 1
+
     # Observation scaling (positions scaled then clipped to [-1, 1], Eq. 4).
     obs_position_scale: float = 6.0  # m: the arena diameter
     obs_velocity_scale: float = 4.0  # m/s

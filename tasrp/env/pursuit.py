@@ -29,7 +29,7 @@ from tasrp.env.observation import (
     observation_parts,
 )
 from tasrp.env.params import EnvParams
-from tasrp.env.reward import RewardWeights, safety_cost, step_events, task_reward
+from tasrp.env.reward import safety_cost, step_events, task_reward
 from tasrp.env.target import TargetState, init_target, step_target
 
 _LEVEL = jnp.array([1.0, 0.0, 0.0, 0.0])
@@ -42,9 +42,8 @@ class PursuitEnv(PipelineEnv):
     `state.reward` [2], `state.done` [] (1.0 when this step ended the episode).
     """
 
-    def __init__(self, params: EnvParams | None = None, weights: RewardWeights | None = None):
+    def __init__(self, params: EnvParams | None = None):
         self.params = params or EnvParams()
-        self.weights = weights or RewardWeights()
         super().__init__(
             sys=make_system(self.params),
             backend="mjx",
@@ -212,9 +211,8 @@ class PursuitEnv(PipelineEnv):
             phys.uav_angvel,
             action[:, 0],
             p,
-            self.weights,
         )
-        cost = safety_cost(phys.uav_pos, obstacles, failure, p, self.weights)
+        cost = safety_cost(phys.uav_pos, obstacles, failure, p)
         obs = self._observe(k_noise, phys)
         gstate = global_state(phys, p)
         first = jnp.where(

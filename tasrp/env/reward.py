@@ -9,14 +9,14 @@ The paper gives no reward formula; this one is the project's documented choice
         - k_crash 1(failure)                       crash penalty, to both UAVs
         - k_rate |omega_i|^2 - k_thrust (u_T - u_hover)^2
 
-The cost is 1 on a failure step plus a shaped term in [0, 1): the largest of the
-obstacle-surface, boundary-margin and teammate-distance intrusions, each linear from 0 at
-its threshold to 1 at contact. TASRP adds Eq. 38's blocking-improvement reward itself.
+The cost is 1 on a failure step plus k_shape times a shaped term in [0, 1): the largest of
+the obstacle-surface, boundary-margin and teammate-distance intrusions, each linear from 0
+at its threshold to 1 at contact. TASRP adds Eq. 38's blocking-improvement reward itself.
+Every weight is an EnvParams field (`reward_*`, `cost_*`), so it is part of a run's config.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax.numpy as jnp
@@ -24,20 +24,6 @@ from jax import Array
 
 from tasrp.env.geometry import boundary_margin, obstacle_surface_distance
 from tasrp.env.params import EnvParams
-
-
-@dataclass(frozen=True)
-class RewardWeights:
-    progress: float = 5.0
-    proximity: float = 0.02
-    proximity_length: float = 0.5
-    capture: float = 0.2
-    crash: float = 5.0
-    body_rate: float = 2e-4
-    thrust: float = 0.01
-    # Cost shaping thresholds (SPEC §3).
-    cost_obstacle_distance: float = 0.3
-    cost_boundary_margin: float = 0.2
 
 
 class StepEvents(NamedTuple):
@@ -89,21 +75,19 @@ def step_events(
     )
 
 
-def safety_cost(
-    uav_pos: Array, obstacles: Array, failure: Array, params: EnvParams, weights: RewardWeights
-) -> Array:
-    """Per-agent cost [2]: 1(failure) + the largest shaped intrusion in [0, 1)."""
+def safety_cost(uav_pos: Array, obstacles: Array, failure: Array, params: EnvParams) -> Array:
+    """Per-agent cost [2]: 1(failure) + k_shape x the largest shaped intrusion in [0, 1)."""
     surface, overlap = obstacle_distances(uav_pos, obstacles, params)
     near_obstacle = jnp.where(overlap, surface, jnp.inf).min(-1)
-    obstacle_term = 1.0 - near_obstacle / weights.cost_obstacle_distance
+    obstacle_term = 1.0 - near_obstacle / params.cost_obstacle_distance
     margin = boundary_margin(uav_pos, params.arena_radius, params.z_min, params.z_max)
-    boundary_term = 1.0 - margin / weights.cost_boundary_margin
+    boundary_term = 1.0 - margin / params.cost_boundary_margin
     teammate = jnp.linalg.norm(uav_pos[0] - uav_pos[1])
     teammate_term = jnp.full(2, 1.0 - teammate / params.teammate_safe_distance)
     shaped = jnp.clip(
         jnp.maximum(jnp.maximum(obstacle_term, boundary_term), teammate_term), 0.0, 0.999
     )
-    return failure.astype(jnp.float32) + shaped
+    return failure.astype(jnp.float32) + params.cost_shaping_weight * shaped
 
 
 def task_reward(
@@ -114,14 +98,13 @@ def task_reward(
     angvel: Array,
     thrust_command: Array,
     params: EnvParams,
-    weights: RewardWeights,
 ) -> Array:
     """Per-agent reward [2]. dist_* [2] target distances (m), captured [2], failure [],
     angvel [2, 3] body rates (rad/s), thrust_command [2] clipped u_T."""
-    progress = weights.progress * (dist_before - dist_after)
-    proximity = weights.proximity * jnp.exp(-dist_after / weights.proximity_length)
-    capture = weights.capture * captured.astype(jnp.float32)
-    crash = weights.crash * failure.astype(jnp.float32)
-    rates = weights.body_rate * jnp.sum(angvel**2, axis=-1)
-    thrust = weights.thrust * (thrust_command - params.hover_command) ** 2
+    progress = params.reward_progress * (dist_before - dist_after)
+    proximity = params.reward_proximity * jnp.exp(-dist_after / params.reward_proximity_length)
+    capture = params.reward_capture * captured.astype(jnp.float32)
+    crash = params.reward_crash * failure.astype(jnp.float32)
+    rates = params.reward_body_rate * jnp.sum(angvel**2, axis=-1)
+    thrust = params.reward_thrust * (thrust_command - params.hover_command) ** 2
     return progress + proximity + capture - crash - rates - thrust
