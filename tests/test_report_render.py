@@ -234,19 +234,22 @@ def test_table8_wall_time_throughput_and_ratio(frames, all_tables):
     assert cell["paper_ratio_to_mappo"] == f"{32.76 / 30.55:.3f}"
     assert cell["devices"] == "NVIDIA H100, cpu"
     assert cell["ours_env_steps"] == "n/a"  # the fixture has no env_steps_done column
+    assert cell["ours_num_envs"] == "n/a"  # nor num_envs
     assert _row(table, algorithm="macpo")["ours_hours"] == tables.MISSING
     assert {m.algorithm for m in table.missing} == {"happo", "hatrpo", "macpo"}
 
 
 def test_table8_ignores_untrained_runs_and_shows_env_steps(frames):
     _, runs = frames
-    runs = runs.assign(env_steps_done=[4096.0, 8192.0, 2048.0, 1.0, 1.0])
+    runs = runs.assign(env_steps_done=[4096.0, 8192.0, 2048.0, 1.0, 1.0],
+                       num_envs=[16384, 1024, 1024, 1024, 1024])
     runs.loc[runs.run_id == "r-tasrp-1", "wall_time_s"] = 0.0  # the database's "not yet"
     table = tables.build_table8(runs)
     cell = _row(table, algorithm="tasrp")
     assert cell["n_runs"] == 1
     assert cell["ours_hours"] == f"{1800.0 / 3600.0:.3f}"
     assert cell["ours_env_steps"] == "4096"
+    assert cell["ours_num_envs"] == "16384"
     assert table.provenance.run_ids == ("r-mappo-0", "r-tasrp-0")
 
 

@@ -79,6 +79,7 @@ def test_every_table_builds_from_the_smoke_database(smoke_report, smoke_db):
     assert cell["ours_mean"].item() == pytest.approx(tasrp["success_rate"].mean(), abs=1e-12)
     time_rows = {r["algorithm"]: r for r in parse_markdown_table((out / "table8.md").read_text())}
     assert time_rows["tasrp"]["ours_env_steps"] == "1152"
+    assert time_rows["tasrp"]["ours_num_envs"] == "16"  # experiments/smoke.yaml
     for name in ("table2", "table7", "table9", "table10"):
         assert parse_markdown_table((out / f"{name}.md").read_text())
         assert r"\begin{tabular}" in (out / f"{name}.tex").read_text()

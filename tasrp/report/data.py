@@ -9,7 +9,8 @@ Frames (one row per ...):
 
 - runs (run): `run_id, algorithm, scenario` (training layout distribution), `noise, seed,
   status, git_commit, git_dirty, device_name, wall_time_s, throughput` (the store's
-  `steps_per_second`), `env_steps_done, total_env_steps, config_hash, error,
+  `steps_per_second`), `env_steps_done, total_env_steps, num_envs` (from the config),
+  `config_hash, error,
   experiments` (names, comma-separated), `spec_paths` (their grid files);
 - evaluations (run, validation scenario, round): `run_id, algorithm, scenario` (training),
   `noise, seed, eval_scenario, round, instances`, the four paper metrics, the optional
@@ -52,7 +53,7 @@ TRAJECTORY_FORMAT = "tasrp-trajectory-v1"  # tasrp.evaluate.TRAJECTORY_FORMAT
 RUN_FRAME_COLUMNS = (
     "run_id", "algorithm", "scenario", "noise", "seed", "status", "git_commit", "git_dirty",
     "device_name", "wall_time_s", "throughput", "env_steps_done", "total_env_steps",
-    "config_hash", "error", "experiments", "spec_paths",
+    "num_envs", "config_hash", "error", "experiments", "spec_paths",
 )
 EVALUATION_METRICS = (
     "success_rate", "obstacle_crash_rate", "boundary_crash_rate", "inter_uav_collisions",
@@ -187,6 +188,7 @@ def read_runs(db: Database) -> pd.DataFrame:
             "throughput": np.nan if run.steps_per_second is None else run.steps_per_second,
             "env_steps_done": int(run.env_steps_done),
             "total_env_steps": int(run.total_env_steps),
+            "num_envs": json.loads(run.config_json).get("train", {}).get("num_envs"),
             "config_hash": run.config_hash,
             "error": run.error,
             "experiments": ", ".join(names.get(run.id, [])),

@@ -661,7 +661,8 @@ def build_table8(runs: pd.DataFrame, training_scenario: str | None = None) -> Re
     Uses the clean runs of the five main methods with a positive wall time (the database
     stores 0 until a run has trained); the ratio to MAPPO divides by MAPPO's mean wall
     time (ours) or 30.55 h (paper). An optional `env_steps_done` column is shown as the
-    mean number of transitions trained, so that hours are compared at equal budgets.
+    mean number of transitions trained, and an optional `num_envs` column as the env counts
+    trained with, so that hours are compared at equal budgets and configurations.
     """
     _require_columns(runs, RUN_COLUMNS, "runs")
     chosen = runs[
@@ -694,6 +695,7 @@ def build_table8(runs: pd.DataFrame, training_scenario: str | None = None) -> Re
                 ),
                 "ours_ratio_to_mappo": MISSING if gap else _fmt(ours_hours / mappo_hours, 3),
                 "ours_env_steps": _env_steps_text(env_steps, algorithm, gap),
+                "ours_num_envs": _num_envs_text(mine, gap),
                 "paper_hours": f"{paper.loc[algorithm, 'hours']:.2f}",
                 "paper_days": f"{paper.loc[algorithm, 'days']:.3f}",
                 "paper_ratio_to_mappo": _fmt(
@@ -717,7 +719,7 @@ def build_table8(runs: pd.DataFrame, training_scenario: str | None = None) -> Re
         frame=pd.DataFrame(rows),
         display_columns=(
             "algorithm", "ours_hours", "ours_env_steps_per_s", "ours_ratio_to_mappo",
-            "ours_env_steps",
+            "ours_env_steps", "ours_num_envs",
             "paper_hours", "paper_days", "paper_ratio_to_mappo", "n_runs", "devices", "missing",
         ),
         provenance=Provenance.from_runs(runs, chosen["run_id"].unique()),
@@ -731,6 +733,15 @@ def _env_steps_text(
     if gap is not None:
         return MISSING
     return "n/a" if env_steps is None else _fmt(env_steps.get(algorithm, math.nan), 0)
+
+
+def _num_envs_text(mine: pd.DataFrame, gap: MissingCell | None) -> str:
+    """The env counts the runs trained with (the paper's: 1,024), e.g. '1024' or '1024, 16384'."""
+    if gap is not None:
+        return MISSING
+    if "num_envs" not in mine.columns:
+        return "n/a"
+    return ", ".join(str(int(n)) for n in sorted(mine["num_envs"].dropna().unique())) or "n/a"
 
 
 def build_all_tables(
