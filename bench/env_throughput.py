@@ -35,10 +35,15 @@ def best_time(fn, arg, repeats: int) -> float:
 
 
 def measure(
-    num_envs: int, scenario: str, noise: str, repeats: int, per_env_reset: bool
+    num_envs: int,
+    scenario: str,
+    noise: str,
+    repeats: int,
+    per_env_reset: bool,
+    reset_slots: int | None = None,
 ) -> dict[str, float]:
     env = make_env(scenario=scenario, noise=noise)
-    batched = BatchedPursuitEnv(env, num_envs)
+    batched = BatchedPursuitEnv(env, num_envs, reset_slots)
     state = jax.jit(batched.reset)(jax.random.PRNGKey(0))
     # Random actions around hover, so that envs crash and reset at a realistic rate.
     noise_key = jax.random.PRNGKey(1)
@@ -78,6 +83,7 @@ def measure(
     resets = float(full(state)[1].sum()) / steps
     row = {
         "num_envs": num_envs,
+        "reset_slots": batched.reset_slots,
         "bare_mjx_steps_per_s": steps / t_bare,
         "env_steps_per_s": steps / t_full,
         "ratio_to_bare": t_bare / t_full,
@@ -97,6 +103,13 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--name", default="env_throughput")
     parser.add_argument(
+        "--reset-slots",
+        type=int,
+        nargs="+",
+        default=[0],
+        help="compacted reset slots to try per size (0: the env's default, max(4, B/32))",
+    )
+    parser.add_argument(
         "--per-env-reset",
         action="store_true",
         help="also time vmap(env.step), every env drawing its reset layout each step",
@@ -111,7 +124,9 @@ def main() -> None:
     }
     rows = []
     for n in args.envs:
-        rows.append(measure(n, args.scenario, args.noise, args.repeats, args.per_env_reset))
+        for slots in args.reset_slots:
+            options = (args.scenario, args.noise, args.repeats, args.per_env_reset, slots or None)
+            rows.append(measure(n, *options))
         # Written after every size, so a time limit that cuts a later size keeps the earlier.
         write_result(args.name, {**header, "rows": rows})
 

@@ -20,8 +20,8 @@ piece() {  # piece CAP command...: run with timeout min(CAP, seconds left); skip
 }
 train=(python3 -m bench.train_throughput --chunk 43 --repeats 2)
 piece 150 "${train[@]}" --algorithm tasrp --num-envs 1024 16384 --name train_throughput_tasrp_gpu
-piece 90 python3 -m bench.env_throughput --envs 1024 16384 65536 --repeats 3 \
-  --name env_throughput_gpu
+piece 120 python3 -m bench.env_throughput --envs 1024 16384 65536 --repeats 3 \
+  --reset-slots 0 256 --name env_throughput_gpu
 piece 80 "${train[@]}" --algorithm mappo --num-envs 1024 16384 --no-ceiling --name train_throughput_mappo_gpu
 for algo in happo hatrpo macpo; do
   piece 60 "${train[@]}" --algorithm "$algo" --num-envs 1024 --no-ceiling --name "train_throughput_${algo}_gpu"
