@@ -5,7 +5,7 @@
 # into $OUT. Runs continue exactly where they stopped in the next command.
 #
 #   device run, carrying .whl and .device_state:
-#     TASRP_COMMIT=<sha> bash scripts/gpu.sh bash scripts/device_run.sh experiments/paper-main.yaml 420
+#     TASRP_COMMIT=<sha> bash scripts/gpu.sh bash scripts/device_run.sh experiments/paper-main.yaml 420 [WORKERS]
 #   then here:
 #     bash scripts/device_collect.sh <files_at>
 #
@@ -15,6 +15,9 @@ set -uo pipefail
 cd "$(dirname "$0")/.."
 GRID=${1:?grid spec}
 BUDGET=${2:?seconds}
+# Workers on the one GPU (default 1). More than one share it without preallocating
+# (tasrp.executors.worker_environments): runs at 1,024 envs leave most of an H100 idle.
+WORKERS=${3:-1}
 NAME=$(python3 -c "import sys, yaml; print(yaml.safe_load(open(sys.argv[1]))['name'])" "$GRID")
 STATE=.device_state/$NAME/state.tar.gz
 WORK=/tmp/tasrp-work  # the same path in every command: recorded artifact paths stay valid
@@ -23,7 +26,8 @@ if [ -f "$STATE" ]; then python3 scripts/device_state.py unpack "$STATE" "$WORK"
 started=$(date +%s)
 # SIGINT makes `tasrp run` send SIGTERM to its workers and wait for their checkpoints.
 timeout -s INT -k 100 "$BUDGET" python3 -m tasrp.cli run "$GRID" --db "$WORK/tasrp.db" \
-  --checkpoints "$WORK/checkpoints" --log-dir "$WORK/logs" --json > "$OUT/run-$NAME.json"
+  --checkpoints "$WORK/checkpoints" --log-dir "$WORK/logs" --workers "$WORKERS" --json \
+  > "$OUT/run-$NAME.json"
 echo "tasrp run: exit $? after $(( $(date +%s) - started )) s"
 python3 -m tasrp.cli runs list --db "$WORK/tasrp.db" --experiment "$NAME" --json \
   > "$OUT/runs-$NAME.json"
