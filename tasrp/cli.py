@@ -610,11 +610,7 @@ def db_merge(
     Example: tasrp db merge /tmp/session/tasrp.db --source-checkpoints /tmp/session/checkpoints
     """
     from tasrp.merge import MergeError, merge_database
-    from tasrp.store.database import database_url, sqlite_path
 
-    target_file = sqlite_path(database_url(into))
-    if target_file is not None:
-        target_file.parent.mkdir(parents=True, exist_ok=True)
     source_db = _open(source)
     target_db = _open(into, create=True)
     try:

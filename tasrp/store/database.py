@@ -138,15 +138,17 @@ class Database:
 def open_database(
     target: str | Path, *, upgrade: bool = True, must_exist: bool = False
 ) -> Database:
-    """Open (creating a SQLite file if allowed) and bring the schema to head.
+    """Open (creating a SQLite file, and its folder, if allowed) and bring the schema to head.
 
     With `upgrade=False` an out-of-date schema raises SchemaError instead of migrating.
     With `must_exist=True` a missing SQLite file raises DatabaseMissingError, creating nothing.
     """
     url = database_url(target)
     path = sqlite_path(url)
-    if must_exist and path is not None and not path.exists():
-        raise DatabaseMissingError(f"no database at {path}")
+    if path is not None and not path.exists():
+        if must_exist:
+            raise DatabaseMissingError(f"no database at {path}")
+        path.parent.mkdir(parents=True, exist_ok=True)
     engine = create_database_engine(url)
     try:
         ensure_schema(engine, upgrade=upgrade)
