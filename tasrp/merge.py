@@ -108,9 +108,15 @@ def merge_database(
                     setattr(existing, key, value)
             report.experiments.append(values["name"])
 
+    with target.session(write=False) as session:
+        done_in_target = set(session.scalars(select(Run.config_hash).where(Run.status == "done")))
+
     for run in runs:
         if run.status != "done":
             report.not_done += 1
+            continue
+        if run.config_hash in done_in_target:  # nothing to read or copy again
+            report.already_there.append(run.config_hash)
             continue
         with source.session(write=False) as session:
             curves = [
@@ -137,7 +143,7 @@ def merge_database(
         ]
         with target.session() as session:
             existing = session.scalar(select(Run).where(Run.config_hash == run.config_hash))
-            if existing is not None and existing.status == "done":
+            if existing is not None and existing.status == "done":  # a concurrent merge won
                 report.already_there.append(run.config_hash)
                 continue
             if existing is not None:
