@@ -25,12 +25,14 @@ mkdir -p "$WORK"
 if [ -f "$STATE" ]; then python3 scripts/device_state.py unpack "$STATE" "$WORK"; fi
 started=$(date +%s)
 # SIGINT makes `tasrp run` send SIGTERM to its workers and wait for their checkpoints.
+# Two files per grid come back (the device returns at most 8): the state, and one log with
+# the run summary, the run list and the workers' logs.
+LOG="$OUT/log-$NAME.txt"
 timeout -s INT -k 100 "$BUDGET" python3 -m tasrp.cli run "$GRID" --db "$WORK/tasrp.db" \
   --checkpoints "$WORK/checkpoints" --log-dir "$WORK/logs" --workers "$WORKERS" --json \
-  > "$OUT/run-$NAME.json"
-echo "tasrp run: exit $? after $(( $(date +%s) - started )) s"
-python3 -m tasrp.cli runs list --db "$WORK/tasrp.db" --experiment "$NAME" --json \
-  > "$OUT/runs-$NAME.json"
+  > "$LOG"
+echo "tasrp run: exit $? after $(( $(date +%s) - started )) s" | tee -a "$LOG"
+python3 -m tasrp.cli runs list --db "$WORK/tasrp.db" --experiment "$NAME" --json >> "$LOG"
 python3 scripts/device_state.py pack "$WORK" "$OUT/state-$NAME.tar.gz"
-cat "$WORK"/logs/*.log > "$OUT/workers-$NAME.log" 2>/dev/null
-tail -n 20 "$OUT/workers-$NAME.log"
+cat "$WORK"/logs/*.log >> "$LOG" 2>/dev/null
+tail -n 20 "$LOG"
