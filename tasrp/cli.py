@@ -85,6 +85,11 @@ LeaseOption = Annotated[
     float,
     typer.Option(min=1.0, help="Lease length in seconds; a worker renews it every quarter."),
 ]
+SEED_GROUP_HELP = (
+    "Train up to N queued runs that differ only in seed as one vmapped program (a seed "
+    "group; each run keeps its own checkpoint, results and outcome). Helps small env counts "
+    "on a big GPU, e.g. --seed-group 3 for the paper's 3 seeds at 1,024 envs."
+)
 
 
 def _fail(message: str, code: int = EXIT_FAILED) -> NoReturn:
@@ -158,6 +163,13 @@ def run(
     log_dir: Annotated[Path, typer.Option(help="Where local workers write their logs.")] = Path(
         "runs/logs"
     ),
+    seed_group: Annotated[
+        int,
+        typer.Option(
+            min=1,
+            help=SEED_GROUP_HELP + " Local workers only: Ray tasks train one run each.",
+        ),
+    ] = 1,
     as_json: JsonOption = False,
 ) -> None:
     """Queue every cell of GRID not yet in the database, then run workers until it is finished.
@@ -166,6 +178,8 @@ def run(
     runs are never redone.
 
     Example: tasrp run experiments/smoke.yaml --workers 2
+
+    Example: tasrp run experiments/paper-main.yaml --seed-group 3
     """
     import importlib.util
 
@@ -204,7 +218,7 @@ def run(
         else:
             _run_local(
                 database, database_url(db), report.experiment, workers, checkpoints,
-                lease_seconds, log_dir, show_live=not as_json,
+                lease_seconds, log_dir, show_live=not as_json, seed_group=seed_group,
             )
     counts = status_counts(database, experiment_id(database, report.experiment))
     database.close()
@@ -226,6 +240,7 @@ def _run_local(
     lease_seconds: float,
     log_dir: Path,
     show_live: bool,
+    seed_group: int = 1,
 ) -> None:
     import signal
 
@@ -235,7 +250,7 @@ def _run_local(
     count = workers or default_worker_count(gpus)
     started = start_local_workers(
         url, count, experiment=experiment, checkpoints=checkpoints,
-        lease_seconds=lease_seconds, log_dir=log_dir, gpus=gpus,
+        lease_seconds=lease_seconds, log_dir=log_dir, gpus=gpus, seed_group=seed_group,
     )
     if show_live:
         typer.echo(f"{count} worker(s), logs in {log_dir}/", err=True)
@@ -306,13 +321,16 @@ def worker(
     poll_seconds: Annotated[float, typer.Option(min=0.1, help="Polling interval.")] = 5.0,
     checkpoints: CheckpointsOption = Path("checkpoints"),
     lease_seconds: LeaseOption = 60.0,
+    seed_group: Annotated[int, typer.Option(min=1, help=SEED_GROUP_HELP)] = 1,
     as_json: JsonOption = False,
 ) -> None:
     """Claim and execute queued runs until none is left (join from any shell or host).
 
-    SIGTERM or Ctrl-C: the current run checkpoints and goes back to the queue.
+    SIGTERM or Ctrl-C: the current run (or seed group) checkpoints and goes back to the queue.
 
     Example: tasrp worker --db postgresql+psycopg://tasrp@db-host/tasrp --experiment paper-main
+
+    Example: tasrp worker --experiment paper-main --seed-group 3
     """
     import logging
     import threading
@@ -338,6 +356,7 @@ def worker(
         max_runs=max_runs,
         wait=wait,
         poll_seconds=poll_seconds,
+        seed_group=seed_group,
     )
     stop = threading.Event()
     install_stop_signals(stop)

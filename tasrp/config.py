@@ -178,6 +178,14 @@ class RunConfig:
         return hashlib.sha256(self.canonical_json().encode()).hexdigest()
 
 
+def program_config(config: RunConfig) -> RunConfig:
+    """The part of a config the compiled training program depends on: the config with seed 0
+    and the default evaluation protocol (the seed only picks the initial key, and evaluation
+    is not part of training). Runs with equal program configs share one compiled Trainer and
+    may train together as one seed group (docs/platform.md, "Seed groups")."""
+    return dataclasses.replace(config, seed=0, eval=EvalConfig())
+
+
 def _jsonable(value: Any) -> Any:
     if isinstance(value, dict):
         return {k: _jsonable(v) for k, v in value.items()}

@@ -85,8 +85,10 @@ def start_local_workers(
     lease_seconds: float,
     log_dir: Path,
     gpus: list[str] | None = None,
+    seed_group: int = 1,
 ) -> list[LocalWorker]:
-    """Start `count` `tasrp worker` subprocesses for one experiment, logging to `log_dir`.
+    """Start `count` `tasrp worker` subprocesses for one experiment, logging to `log_dir`
+    (each training seed groups of up to `seed_group` runs).
 
     The database URL travels in the TASRP_DB environment variable, never on a command
     line, where `ps` would show a password.
@@ -105,6 +107,7 @@ def start_local_workers(
             "--experiment", experiment,
             "--checkpoints", str(checkpoints),
             "--lease-seconds", str(lease_seconds),
+            "--seed-group", str(seed_group),
         ]
         process = subprocess.Popen(
             command, env=env, stdout=log_file, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL

@@ -1,28 +1,47 @@
-"""One run, as a worker executes it: `execute_run(config, ctx)` (the contract of tasrp.jobs).
+"""Runs as a worker executes them: `execute_run(config, ctx)` (the contract of tasrp.jobs)
+and `execute_group(configs, contexts)` for a seed group (several seeds in one program).
 
     train in chunks -> after each: curves, checkpoint (atomic), heartbeat, progress, stop?
     -> evaluate (tasrp.evaluate) -> trajectories and the final checkpoint as artifacts
     -> evaluation rows
 
+A seed group is 1..S runs whose configs differ only in seed and evaluation protocol (equal
+`tasrp.config.program_config`). One chunk loop serves every group size: a group of one
+(`execute_run`) advances with `Trainer.run_chunk`, a larger group stacks its members' states
+and advances with `Trainer.run_chunk_seeds` (one vmapped program). Each member keeps its
+own checkpoint, curves, progress and evaluation, written through its own context.
+
 Files in `ctx.checkpoint_dir`: `latest.msgpack` (the whole TrainState, `tasrp.checkpoint`;
 its iteration and PRNG key make a resumed run continue exactly as an uninterrupted one) and
 `trajectory-<scenario>.npz` (`tasrp.evaluate.save_trajectory`). Everything reaches the
 database only through `ctx`; the worker records wall time and outcome itself.
-See docs/evaluation.md ("The job").
+See docs/evaluation.md ("The job") and docs/platform.md ("Seed groups").
 """
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tasrp.config import EvalConfig, RunConfig
+import numpy as np
+
+from tasrp.config import RunConfig, program_config
 from tasrp.evaluate import evaluate_policy, save_trajectory
-from tasrp.jobs import JobContext, JobStopped
-from tasrp.train import Trainer, TrainState, load_checkpoint, save_checkpoint, seed_key
+from tasrp.jobs import JobContext, JobStopped, LeaseLost
+from tasrp.train import (
+    Trainer,
+    TrainingDivergedError,
+    TrainState,
+    load_checkpoint,
+    save_checkpoint,
+    seed_key,
+)
+
+# Called as `on_outcome(index, outcome)` once a member's outcome is final (None: complete).
+OnOutcome = Callable[[int, "BaseException | None"], None]
 
 CHECKPOINT_NAME = "latest.msgpack"
 # The TrainState of the paper's 1,024 envs is 9.2 MB and, at SPEC §8's 6-minute target, a
@@ -54,20 +73,15 @@ def chunk_iterations(config: RunConfig) -> int:
 @dataclass
 class _CachedTrainer:
     trainer: Trainer
-    sizes_run: set[int] = field(default_factory=set)  # chunk sizes already compiled
-
-
-def _program_config(config: RunConfig) -> RunConfig:
-    """The part of a config the compiled training programs depend on: the seed only picks
-    the initial key and the evaluation protocol is not part of training."""
-    return dataclasses.replace(config, seed=0, eval=EvalConfig())
+    # (chunk size, group size) pairs whose program is already compiled
+    sizes_run: set[tuple[int, int]] = field(default_factory=set)
 
 
 @functools.lru_cache(maxsize=1)
-def _cached_trainer(program_config: RunConfig) -> _CachedTrainer:
-    """One Trainer per worker process and program: runs that differ only in seed (or
-    evaluation protocol) reuse its compiled chunks."""
-    return _CachedTrainer(Trainer(program_config))
+def _cached_trainer(program: RunConfig) -> _CachedTrainer:
+    """One Trainer per worker process and program (`program_config`): runs that differ only
+    in seed (or evaluation protocol) reuse its compiled chunks."""
+    return _CachedTrainer(Trainer(program))
 
 
 @dataclass
@@ -94,64 +108,193 @@ class Throughput:
         return self.all_steps / self.all_seconds if self.all_seconds > 0 else 0.0
 
 
+
+
+def _iteration(state: TrainState) -> int:
+    """Completed iterations of a state (of the first seed of a stacked one)."""
+    return int(np.asarray(state.iteration).reshape(-1)[0])
+
+
+def _load_or_init(trainer: Trainer, config: RunConfig, ctx: JobContext) -> TrainState:
+    path = checkpoint_path(ctx.checkpoint_dir)
+    if path.exists():
+        return load_checkpoint(path, trainer.state_template())
+    return trainer.init(seed_key(config.seed))
+
+
+def train_group_to_completion(
+    configs: Sequence[RunConfig],
+    contexts: Sequence[JobContext],
+    on_outcome: OnOutcome | None = None,
+) -> list[TrainState | BaseException]:
+    """Train a seed group, each member from the checkpoint in its `ctx.checkpoint_dir` (or
+    from `seed_key(config.seed)`), to the whole budget.
+
+    Returns per member its final TrainState (saved at its `checkpoint_path`) or the
+    exception that ended its training:
+
+    - JobStopped: its checkpoint stood at another iteration than the lead's (the first
+      member that loaded): left untouched, not trained; or some member's `should_stop()`
+      turned true after a chunk (every checkpoint saved first); or another member diverged
+      or lost its lease (this member's last good state saved first);
+    - TrainingDivergedError: its own seed diverged (nothing of the bad chunk kept);
+    - LeaseLost: raised by its own context;
+    - what loading its checkpoint raised (e.g. CheckpointError).
+
+    Members that do not train (a checkpoint at another iteration, or one that did not load)
+    are passed to `on_outcome(index, outcome)` before the training starts, so that the
+    worker gives them back at once instead of holding them while the others train.
+
+    Raises ValueError when the members' program configs differ; any other exception of the
+    loop (e.g. a database error in a write) propagates: it concerns the whole group.
+    """
+    if not configs or len(configs) != len(contexts):
+        raise ValueError(f"{len(configs)} configs for {len(contexts)} contexts")
+    program = program_config(configs[0])
+    if any(program_config(config) != program for config in configs):
+        raise ValueError("the runs of a seed group must differ only in seed and eval protocol")
+    cached = _cached_trainer(program)
+    results: list[TrainState | BaseException | None] = [None] * len(configs)
+    states: dict[int, TrainState] = {}
+    for index, (config, ctx) in enumerate(zip(configs, contexts, strict=True)):
+        try:
+            states[index] = _load_or_init(cached.trainer, config, ctx)
+        except Exception as err:  # this member's checkpoint: its problem alone
+            results[index] = err
+    members: list[int] = []
+    if states:
+        lead = _iteration(next(iter(states.values())))
+        for index, state in states.items():
+            at = _iteration(state)
+            if at == lead:
+                members.append(index)
+            else:
+                results[index] = JobStopped(
+                    f"checkpoint at iteration {at}, its seed group's lead at {lead}: "
+                    "released untouched"
+                )
+    if on_outcome is not None:
+        for index, result in enumerate(results):
+            if result is not None:
+                on_outcome(index, result)
+    if members:
+        trained = _train_members(
+            cached,
+            [configs[i] for i in members],
+            [contexts[i] for i in members],
+            [states[i] for i in members],
+        )
+        for index, outcome in zip(members, trained, strict=True):
+            results[index] = outcome
+    done = [result for result in results if result is not None]
+    assert len(done) == len(results), "every member has a state or an outcome"
+    return done
+
+
+def _train_members(
+    cached: _CachedTrainer,
+    configs: list[RunConfig],
+    contexts: list[JobContext],
+    states: list[TrainState],
+) -> list[TrainState | BaseException]:
+    """The chunk loop of `train_group_to_completion` over members at one iteration."""
+    trainer = cached.trainer
+    count = len(states)
+    vmapped = count > 1
+    everyone = range(count)
+    batch = Trainer.stack_seeds(states) if vmapped else states[0]
+
+    def save(state: TrainState, which: list[int]) -> None:
+        parts = Trainer.seed_states(state) if vmapped else [state]
+        for j in which:
+            save_checkpoint(checkpoint_path(contexts[j].checkpoint_dir), parts[j])
+
+    steps = trainer.steps_per_iteration
+    total_iterations = trainer.num_iterations
+    total_steps = total_iterations * steps
+    chunk = chunk_iterations(configs[0])
+    throughput = Throughput()  # per member: each did every step of every chunk
+    last_save = time.monotonic()
+    iteration = _iteration(batch)
+    lost: dict[int, LeaseLost] = {}
+    while iteration < total_iterations:
+        size = min(chunk, total_iterations - iteration)
+        started = time.monotonic()
+        try:
+            if vmapped:
+                new_batch, metrics = trainer.run_chunk_seeds(batch, size)
+            else:
+                new_batch, metrics = trainer.run_chunk(batch, size)
+        except TrainingDivergedError as err:
+            bad = err.seed_index or 0
+            others = [j for j in everyone if j != bad]
+            save(batch, others)  # their last good states: they resume from there
+            released = JobStopped(
+                f"released: seed {configs[bad].seed} of its seed group diverged at "
+                f"iteration {err.iteration}"
+            )
+            return [err if j == bad else released for j in everyone]
+        batch = new_batch
+        compiled = (size, count) not in cached.sizes_run
+        throughput.add(size * steps, time.monotonic() - started, compiled)
+        cached.sizes_run.add((size, count))
+        iteration = _iteration(batch)
+        lost = {}
+        for j, ctx in enumerate(contexts):
+            rows = trainer.curve_rows(Trainer.seed_metrics(metrics, j) if vmapped else metrics)
+            if rows:
+                try:
+                    ctx.write_curves(rows)
+                except LeaseLost as err:
+                    lost[j] = err
+        stop = any([ctx.should_stop() for j, ctx in enumerate(contexts) if j not in lost])
+        finished = iteration >= total_iterations
+        due = time.monotonic() - last_save >= CHECKPOINT_EVERY_S
+        saved = stop or finished or bool(lost) or due
+        if saved:
+            save(batch, [j for j in everyone if j not in lost])
+            last_save = time.monotonic()
+        for j, ctx in enumerate(contexts):
+            if j not in lost:
+                try:
+                    ctx.heartbeat()
+                    ctx.report_progress(iteration * steps, total_steps, throughput.steps_per_second)
+                except LeaseLost as err:
+                    lost[j] = err
+        if lost and not saved:
+            save(batch, [j for j in everyone if j not in lost])
+        if stop or (lost and not finished):
+            seeds = [configs[j].seed for j in sorted(lost)]
+            why = "" if stop else f" (seed(s) {seeds} of its seed group lost their lease)"
+            stopped = JobStopped(f"stopped at iteration {iteration} of {total_iterations}{why}")
+            return [lost.get(j, stopped) for j in everyone]
+    final = Trainer.seed_states(batch) if vmapped else [batch]
+    return [lost.get(j, final[j]) for j in everyone]  # lost on the last chunk: the others go on
+
+
 def train_to_completion(config: RunConfig, ctx: JobContext) -> TrainState:
-    """Train from the checkpoint in `ctx.checkpoint_dir` (or from `seed_key(config.seed)`)
-    to the whole budget; returns the final TrainState, saved at `checkpoint_path`.
+    """Train one run from the checkpoint in `ctx.checkpoint_dir` (or from
+    `seed_key(config.seed)`) to the whole budget; returns the final TrainState, saved at
+    `checkpoint_path`.
 
     Raises JobStopped (after saving) when `ctx.should_stop()` turns true after a chunk, and
     lets TrainingDivergedError (nothing of the bad chunk kept) and LeaseLost propagate.
     """
-    cached = _cached_trainer(_program_config(config))
-    trainer = cached.trainer
-    path = checkpoint_path(ctx.checkpoint_dir)
-    if path.exists():
-        state = load_checkpoint(path, trainer.state_template())
-    else:
-        state = trainer.init(seed_key(config.seed))
-    total_iterations = trainer.num_iterations
-    total_steps = total_iterations * trainer.steps_per_iteration
-    chunk = chunk_iterations(config)
-    throughput = Throughput()
-    last_save = time.monotonic()
-    iteration = int(state.iteration)
-    while iteration < total_iterations:
-        size = min(chunk, total_iterations - iteration)
-        started = time.monotonic()
-        state, metrics = trainer.run_chunk(state, size)
-        throughput.add(
-            size * trainer.steps_per_iteration,
-            time.monotonic() - started,
-            size not in cached.sizes_run,
-        )
-        cached.sizes_run.add(size)
-        iteration = int(state.iteration)
-        rows = trainer.curve_rows(metrics)
-        if rows:
-            ctx.write_curves(rows)
-        stop = ctx.should_stop()
-        finished = iteration >= total_iterations
-        if stop or finished or time.monotonic() - last_save >= CHECKPOINT_EVERY_S:
-            save_checkpoint(path, state)
-            last_save = time.monotonic()
-        ctx.heartbeat()
-        ctx.report_progress(trainer.env_steps(state), total_steps, throughput.steps_per_second)
-        if stop:
-            raise JobStopped(f"stopped at iteration {iteration} of {total_iterations}")
-    return state
+    [result] = train_group_to_completion([config], [ctx])
+    if isinstance(result, BaseException):
+        raise result
+    return result
 
 
-def execute_run(config: RunConfig, ctx: JobContext) -> None:
-    """Train (resuming from `ctx.checkpoint_dir`), evaluate, and record everything via ctx.
+def finish_run(config: RunConfig, ctx: JobContext, state: TrainState) -> None:
+    """Evaluate a trained run and record it via ctx: the final checkpoint and one trajectory
+    per scenario as artifacts, then every (scenario, round) of `config.eval`.
 
-    Returns only when the run is complete: every (scenario, round) of `config.eval` written,
-    the final checkpoint and one trajectory per scenario recorded as artifacts. A resumed
-    attempt whose training had finished goes straight to the evaluation (writes are
-    idempotent, so evaluating again is harmless).
+    Raises JobStopped first if `ctx.should_stop()` (training is complete and saved).
     """
-    state = train_to_completion(config, ctx)
     if ctx.should_stop():
         raise JobStopped("stopped before the evaluation (training complete and saved)")
-    trainer = _cached_trainer(_program_config(config)).trainer
+    trainer = _cached_trainer(program_config(config)).trainer
     result = evaluate_policy(config, trainer.policy_params(state), trainer.policy_apply)
     ctx.write_artifact("checkpoint", checkpoint_path(ctx.checkpoint_dir))
     for scenario, trajectory in result.trajectories.items():
@@ -159,3 +302,62 @@ def execute_run(config: RunConfig, ctx: JobContext) -> None:
         ctx.write_artifact("trajectory", written)
     ctx.write_evaluations(result.rows)
     ctx.heartbeat()
+
+
+def execute_group(
+    configs: Sequence[RunConfig],
+    contexts: Sequence[JobContext],
+    on_outcome: OnOutcome | None = None,
+) -> list[BaseException | None]:
+    """Train a seed group together (`train_group_to_completion`), then evaluate and record
+    each member that finished training (`finish_run`), one after the other.
+
+    Returns per member None when the run is complete, else the exception that ended it:
+    JobStopped (give it back untouched: its checkpoint is saved), TrainingDivergedError or
+    LeaseLost for the member concerned (the others then get JobStopped), an evaluation
+    error for that member alone, and any other training error for every member still in
+    training. `on_outcome(index, outcome)` is called once per member as soon as its
+    outcome is final: members left out of the training before it starts, each evaluated
+    member right after its evaluation, the rest when training ends.
+    """
+    reported: dict[int, BaseException | None] = {}
+
+    def report(index: int, outcome: BaseException | None) -> None:
+        reported[index] = outcome
+        if on_outcome is not None:
+            on_outcome(index, outcome)
+
+    try:
+        trained = train_group_to_completion(configs, contexts, report)
+    except Exception as err:
+        for index in range(len(configs)):
+            if index not in reported:
+                report(index, err)
+        return [reported[index] for index in range(len(configs))]
+    for index, (config, ctx, result) in enumerate(zip(configs, contexts, trained, strict=True)):
+        if index in reported:
+            continue
+        outcome: BaseException | None = None
+        if isinstance(result, BaseException):
+            outcome = result
+        else:
+            try:
+                finish_run(config, ctx, result)
+            except Exception as err:
+                outcome = err
+        report(index, outcome)
+    return [reported[index] for index in range(len(configs))]
+
+
+def execute_run(config: RunConfig, ctx: JobContext) -> None:
+    """Train (resuming from `ctx.checkpoint_dir`), evaluate, and record everything via ctx:
+    `execute_group` of one run, its exception raised.
+
+    Returns only when the run is complete: every (scenario, round) of `config.eval` written,
+    the final checkpoint and one trajectory per scenario recorded as artifacts. A resumed
+    attempt whose training had finished goes straight to the evaluation (writes are
+    idempotent, so evaluating again is harmless).
+    """
+    [outcome] = execute_group([config], [ctx])
+    if outcome is not None:
+        raise outcome

@@ -231,6 +231,38 @@ def claim_run(
     )
 
 
+def queued_runs(
+    db: Database, *, experiment: int | None = None, like: int | None = None
+) -> list[tuple[int, str]]:
+    """(id, config_json) of the queued runs (of `experiment`), oldest first.
+
+    With `like`, only those whose algorithm, scenario, noise and budget equal run `like`'s:
+    a cheap pre-filter for a worker looking for its lead run's seed-group partners (the
+    worker compares the configs themselves; each partner is then claimed by id).
+    """
+    query = select(Run.id, Run.config_json).where(Run.status == "queued")
+    if experiment is not None:
+        members = select(ExperimentRun.run_id).where(ExperimentRun.experiment_id == experiment)
+        query = query.where(Run.id.in_(members))
+    with db.session(write=False) as session:
+        if like is not None:
+            lead = session.execute(
+                select(Run.algorithm, Run.scenario, Run.noise, Run.total_env_steps).where(
+                    Run.id == like
+                )
+            ).one_or_none()
+            if lead is None:
+                return []
+            query = query.where(
+                Run.id != like,
+                Run.algorithm == lead.algorithm,
+                Run.scenario == lead.scenario,
+                Run.noise == lead.noise,
+                Run.total_env_steps == lead.total_env_steps,
+            )
+        return [(row.id, row.config_json) for row in session.execute(query.order_by(Run.id))]
+
+
 def _lost(lease: Lease) -> LeaseLost:
     return LeaseLost(f"run {lease.run_id} attempt {lease.attempt} is no longer {lease.worker_id}'s")
 

@@ -1,5 +1,10 @@
 """A worker: claim a run, execute it through `tasrp.job.execute_run`, record the outcome.
 
+With `seed_group` > 1 the worker claims, with each run, up to `seed_group - 1` queued
+partners that differ from it only in seed (equal `tasrp.config.program_config`) and trains
+them together through `tasrp.job.execute_group` (one vmapped program); every member keeps
+its own lease, checkpoint directory, results and outcome (docs/platform.md, "Seed groups").
+
 While a job runs, a background thread renews the lease every `lease_seconds / 4`; if the
 process dies the heartbeats stop, the lease expires on the database's clock and another
 worker resumes the run from its checkpoint directory (`<checkpoints>/<config hash>`).
@@ -9,6 +14,7 @@ protocol is stored before it marks the run done.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import signal
@@ -21,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from tasrp import provenance
-from tasrp.config import RunConfig
+from tasrp.config import RunConfig, program_config
 from tasrp.grid import config_from_json
 from tasrp.jobs import EvaluationRow, JobStopped, LeaseLost
 from tasrp.queue import (
@@ -32,6 +38,7 @@ from tasrp.queue import (
     experiment_id,
     fail_run,
     heartbeat,
+    queued_runs,
     record_provenance,
     release_run,
     report_progress,
@@ -43,22 +50,39 @@ from tasrp.store.database import Database, open_database
 log = logging.getLogger("tasrp.worker")
 
 ExecuteRun = Callable[[RunConfig, "DatabaseJobContext"], None]
+# A seed group's configs and contexts -> per member None (complete) or what ended it;
+# called with `on_outcome=` (index, outcome), which it may call once per member as soon as
+# that member's outcome is final (see tasrp.job.execute_group).
+ExecuteGroup = Callable[..., list[BaseException | None]]
+OnOutcome = Callable[[int, BaseException | None], None]
 DEFAULT_CHECKPOINTS = "checkpoints"
 
 
 class JobUnavailableError(RuntimeError):
-    """`tasrp.job.execute_run` cannot be imported."""
+    """`tasrp.job.execute_run` (or `execute_group`) cannot be imported."""
 
 
-def load_execute_run() -> ExecuteRun:
-    """Import the job entry point lazily (it pulls in jax and the training core)."""
+def _load_job(name: str) -> Callable[..., object]:
+    """Import a job entry point lazily (it pulls in jax and the training core)."""
     try:
-        from tasrp.job import execute_run
+        import tasrp.job as job
     except ModuleNotFoundError as err:
         if err.name != "tasrp.job":
             raise
-        raise JobUnavailableError("tasrp.job.execute_run is not in this checkout yet") from None
-    return execute_run
+        raise JobUnavailableError(f"tasrp.job.{name} is not in this checkout yet") from None
+    if not hasattr(job, name):
+        raise JobUnavailableError(f"tasrp.job.{name} is not in this checkout yet")
+    return getattr(job, name)
+
+
+def load_execute_run() -> ExecuteRun:
+    """`tasrp.job.execute_run`, imported lazily."""
+    return _load_job("execute_run")  # type: ignore[return-value]
+
+
+def load_execute_group() -> ExecuteGroup:
+    """`tasrp.job.execute_group`, imported lazily."""
+    return _load_job("execute_group")  # type: ignore[return-value]
 
 
 def default_worker_id() -> str:
@@ -157,6 +181,9 @@ class WorkerOptions:
     wait: bool = False  # keep polling for new work when the queue is empty
     poll_seconds: float = 5.0
     capture_device: bool = True  # record jax's device (imports jax)
+    # Runs trained together as one vmapped program: a claimed run and up to seed_group - 1
+    # queued runs differing from it only in seed. 1: one run at a time. Not with run_id.
+    seed_group: int = 1
 
 
 @dataclass
@@ -177,6 +204,36 @@ class WorkerSummary:
         return sum(len(v) for v in (self.done, self.retried, self.failed, self.released, self.lost))
 
 
+def _rebuild_config(db: Database, lease: Lease) -> RunConfig | None:
+    """The lease's config, or None after failing the run for good (no retry can help)."""
+    try:
+        return config_from_json(lease.config_json)
+    except Exception as err:  # a config this code cannot rebuild
+        fail_run(db, lease, f"cannot rebuild the run config: {err}", 0.0, permanent=True)
+        return None
+
+
+def _one_at_a_time(execute: ExecuteRun) -> ExecuteGroup:
+    """An ExecuteGroup running `execute` for each member (the single-run path: one member)."""
+
+    def run(
+        configs: list[RunConfig],
+        contexts: list[DatabaseJobContext],
+        on_outcome: OnOutcome | None = None,
+    ) -> list[BaseException | None]:
+        outcomes: list[BaseException | None] = []
+        for config, context in zip(configs, contexts, strict=True):
+            try:
+                execute(config, context)
+            except Exception as err:
+                outcomes.append(err)
+            else:
+                outcomes.append(None)
+        return outcomes
+
+    return run
+
+
 def execute_claimed(
     db: Database,
     lease: Lease,
@@ -186,50 +243,177 @@ def execute_claimed(
 ) -> str:
     """Run one claimed run to an outcome: done, retried, failed, released or lost."""
     started = time.monotonic()
-    try:
-        config = config_from_json(lease.config_json)
-    except Exception as err:  # a config this code cannot rebuild: no retry can help
-        fail_run(db, lease, f"cannot rebuild the run config: {err}", 0.0, permanent=True)
+    config = _rebuild_config(db, lease)
+    if config is None:
         return "failed"
-    try:
-        record_provenance(db, lease, provenance.capture(options.capture_device).as_columns())
-        checkpoint_dir = Path(options.checkpoints) / lease.config_hash
-        checkpoint_dir.mkdir(parents=True, exist_ok=True)
-        with LeaseKeeper(db, lease, options.lease_seconds) as keeper:
+    [outcome] = execute_claimed_group(
+        db, [(lease, config)], _one_at_a_time(execute), options, stop_requested, started
+    )
+    return outcome
+
+
+def execute_claimed_group(
+    db: Database,
+    members: list[tuple[Lease, RunConfig]],
+    execute_group: ExecuteGroup,
+    options: WorkerOptions,
+    stop_requested: threading.Event,
+    started: float | None = None,
+) -> list[str]:
+    """Run claimed runs as one group (one `execute_group` call) to an outcome each, in order.
+
+    Each member gets its provenance, checkpoint directory, heartbeat thread and job context;
+    its outcome is recorded by `_record_outcome` like a single run's, as soon as
+    `execute_group` reports it through `on_outcome` (a partner given back before training,
+    a member evaluated while others still are), else when it returns. The wall time of each
+    is the group's (from `started`, default now).
+    """
+    started = time.monotonic() if started is None else started
+    outcomes: dict[int, str] = {}
+    columns = provenance.capture(options.capture_device).as_columns()
+    with contextlib.ExitStack() as stack:
+        live: list[tuple[int, Lease, RunConfig, DatabaseJobContext, LeaseKeeper]] = []
+
+        def record(position: int, error: BaseException | None) -> None:
+            index, lease, config, _, keeper = live[position]
+            if index not in outcomes:
+                keeper.__exit__()  # the outcome ends the lease: stop renewing it first
+                outcomes[index] = _record_outcome(db, lease, config, error, started)
+
+        def record_now(position: int, error: BaseException | None) -> None:
+            try:
+                record(position, error)
+            except Exception:  # e.g. a database hiccup: recorded again when the group ends
+                log.exception("run %d: recording its outcome failed", live[position][1].run_id)
+
+        for index, (lease, config) in enumerate(members):
+            try:
+                record_provenance(db, lease, columns)
+            except LeaseLost:
+                outcomes[index] = "lost"
+                continue
+            checkpoint_dir = Path(options.checkpoints) / lease.config_hash
+            checkpoint_dir.mkdir(parents=True, exist_ok=True)
+            keeper = stack.enter_context(LeaseKeeper(db, lease, options.lease_seconds))
             context = DatabaseJobContext(
                 db, lease, checkpoint_dir, options.lease_seconds, stop_requested, keeper.lost
             )
-            return _finish(db, lease, config, execute, context, started)
-    except LeaseLost:
-        return "lost"
+            live.append((index, lease, config, context, keeper))
+        if live:
+            configs, contexts = [m[2] for m in live], [m[3] for m in live]
+            errors = _execute(execute_group, configs, contexts, record_now)
+            for position, error in enumerate(errors):
+                record(position, error)
+    return [outcomes[index] for index in range(len(members))]
 
 
-def _finish(
-    db: Database,
-    lease: Lease,
-    config: RunConfig,
-    execute: ExecuteRun,
-    context: DatabaseJobContext,
-    started: float,
-) -> str:
+def _execute(
+    execute_group: ExecuteGroup,
+    configs: list[RunConfig],
+    contexts: list[DatabaseJobContext],
+    on_outcome: OnOutcome,
+) -> list[BaseException | None]:
+    """`execute_group`'s outcomes; what it raises (or a wrong count) ends every member
+    whose outcome it has not reported yet."""
     try:
-        execute(config, context)
-    except JobStopped:
-        release_run(db, lease, time.monotonic() - started)
-        return "released"
+        errors = list(execute_group(configs, contexts, on_outcome=on_outcome))
+        if len(errors) != len(configs):
+            raise RuntimeError(f"execute_group returned {len(errors)} outcomes for {len(configs)}")
+    except Exception as err:
+        return [err] * len(configs)
+    return errors
+
+
+def _record_outcome(
+    db: Database, lease: Lease, config: RunConfig, error: BaseException | None, started: float
+) -> str:
+    """Record how the attempt ended (`error`: None when the job returned): released
+    (JobStopped), lost (LeaseLost), retried or failed (any other error, or evaluation rounds
+    missing after a return; the traceback or the rounds stored), else done."""
+    try:
+        if isinstance(error, JobStopped):
+            release_run(db, lease, time.monotonic() - started)
+            return "released"
+        if isinstance(error, LeaseLost):
+            return "lost"
+        if error is not None:
+            message = "".join(traceback.format_exception(error))
+            status = fail_run(db, lease, message, time.monotonic() - started)
+            return "failed" if status == "failed" else "retried"
+        missing = missing_evaluations(db, lease.run_id, config)
+        if missing:
+            shown = ", ".join(missing[:5]) + (" ..." if len(missing) > 5 else "")
+            message = f"the job returned without {len(missing)} evaluation round(s): {shown}"
+            status = fail_run(db, lease, message, time.monotonic() - started)
+            return "failed" if status == "failed" else "retried"
+        complete_run(db, lease, time.monotonic() - started)
+        return "done"
     except LeaseLost:
         return "lost"
-    except Exception:
-        status = fail_run(db, lease, traceback.format_exc(), time.monotonic() - started)
-        return "failed" if status == "failed" else "retried"
-    missing = missing_evaluations(db, lease.run_id, config)
-    if missing:
-        shown = ", ".join(missing[:5]) + (" ..." if len(missing) > 5 else "")
-        message = f"the job returned without {len(missing)} evaluation round(s): {shown}"
-        status = fail_run(db, lease, message, time.monotonic() - started)
-        return "failed" if status == "failed" else "retried"
-    complete_run(db, lease, time.monotonic() - started)
-    return "done"
+
+
+def claim_partners(
+    db: Database,
+    lead: Lease,
+    lead_config: RunConfig,
+    count: int,
+    options: WorkerOptions,
+    experiment: int | None,
+) -> list[tuple[Lease, RunConfig]]:
+    """Claim up to `count` queued runs of `experiment` (None: any) whose program config
+    equals the lead's (they differ only in seed and evaluation protocol), oldest first.
+
+    Each is claimed by id through the atomic `claim_run`: one another worker took meanwhile
+    is skipped. A stored config this code cannot rebuild is left to fail as a lead.
+    """
+    if count < 1:
+        return []
+    program = program_config(lead_config)
+    partners: list[tuple[Lease, RunConfig]] = []
+    for run_id, config_json in queued_runs(db, experiment=experiment, like=lead.run_id):
+        if len(partners) >= count:
+            break
+        try:
+            config = config_from_json(config_json)
+        except Exception:
+            continue
+        if program_config(config) != program:
+            continue
+        lease = claim_run(
+            db,
+            options.worker_id,
+            lease_seconds=options.lease_seconds,
+            experiment=experiment,
+            run_id=run_id,
+        )
+        if lease is not None:
+            partners.append((lease, config))
+    return partners
+
+
+def execute_seed_group(
+    db: Database,
+    lead: Lease,
+    execute_group: ExecuteGroup,
+    options: WorkerOptions,
+    stop_requested: threading.Event,
+    experiment: int | None,
+    size: int,
+) -> list[tuple[Lease, str]]:
+    """Claim partners for the claimed `lead` (a group of at most `size`), run the group and
+    return each member's lease and outcome."""
+    started = time.monotonic()
+    config = _rebuild_config(db, lead)
+    if config is None:
+        return [(lead, "failed")]
+    members = [(lead, config)]
+    members += claim_partners(db, lead, config, size - 1, options, experiment)
+    for lease, _ in members:
+        log.info("run %d attempt %d: started", lease.run_id, lease.attempt)
+    if len(members) > 1:
+        log.info("seed group of runs %s", [lease.run_id for lease, _ in members])
+    outcomes = execute_claimed_group(db, members, execute_group, options, stop_requested, started)
+    return [(lease, outcome) for (lease, _), outcome in zip(members, outcomes, strict=True)]
 
 
 def _has_pending(db: Database, experiment: int | None) -> bool:
@@ -241,13 +425,23 @@ def run_worker(
     options: WorkerOptions,
     execute: ExecuteRun | None = None,
     stop_requested: threading.Event | None = None,
+    execute_group: ExecuteGroup | None = None,
 ) -> WorkerSummary:
     """Claim and execute runs until none is left (or `max_runs`, or a stop request).
 
     Without `wait`, the worker leaves once nothing is queued or running; while another
     worker's run is running it keeps polling, so a run whose lease expires is picked up.
+    With `options.seed_group` > 1 (and no `run_id`) runs go through `execute_group` (default
+    `tasrp.job.execute_group`) in seed groups; else each through `execute` (default
+    `tasrp.job.execute_run`).
     """
-    execute = execute or load_execute_run()
+    if options.seed_group < 1:
+        raise ValueError(f"seed_group must be >= 1, got {options.seed_group}")
+    grouped = options.seed_group > 1 and options.run_id is None
+    if grouped:
+        execute_group = execute_group or load_execute_group()
+    else:
+        execute = execute or load_execute_run()
     stop_requested = stop_requested or threading.Event()
     summary = WorkerSummary()
     db = open_database(options.db, must_exist=True)
@@ -268,10 +462,21 @@ def run_worker(
                     break
                 stop_requested.wait(options.poll_seconds)
                 continue
-            log.info("run %d attempt %d: started", lease.run_id, lease.attempt)
-            outcome = execute_claimed(db, lease, execute, options, stop_requested)
-            log.info("run %d attempt %d: %s", lease.run_id, lease.attempt, outcome)
-            summary.record(outcome, lease.run_id)
+            if grouped:
+                size = options.seed_group
+                if options.max_runs is not None:
+                    size = min(size, options.max_runs - summary.handled)
+                assert execute_group is not None
+                outcomes = execute_seed_group(
+                    db, lease, execute_group, options, stop_requested, scope, size
+                )
+            else:
+                log.info("run %d attempt %d: started", lease.run_id, lease.attempt)
+                assert execute is not None
+                outcomes = [(lease, execute_claimed(db, lease, execute, options, stop_requested))]
+            for claimed, outcome in outcomes:
+                log.info("run %d attempt %d: %s", claimed.run_id, claimed.attempt, outcome)
+                summary.record(outcome, claimed.run_id)
     finally:
         db.close()
     return summary

@@ -175,6 +175,13 @@ def test_worker_for_an_unknown_experiment_is_bad_input(results_db):
         assert "no experiment named 'nope'" in result.stderr
 
 
+def test_a_seed_group_below_one_is_bad_input(results_db, tmp_path):
+    for command in (["worker", "--db", str(results_db)],
+                    ["run", str(tmp_path / "grid.yaml"), "--db", str(results_db)]):
+        result = _invoke(*command, "--seed-group", "0")
+        assert result.exit_code == 2 and "--seed-group" in result.output
+
+
 @pytest.mark.parametrize(
     "command",
     [[], ["run"], ["worker"], ["status"], ["export"], ["runs"], ["runs", "list"],

@@ -1,6 +1,9 @@
 """`execute_run` on a real tiny training run, with a JobContext that records every call:
 curves, checkpoint, evaluation rows and artifacts, monotone progress, a stop after the first
-chunk resumed to the same final state, a finished run re-executed without training."""
+chunk resumed to the same final state, a finished run re-executed without training; and
+`execute_group` (seed groups): members equal to the runs alone, a stopped and resumed group
+equal to the uninterrupted one, a partner at another iteration released untouched, a
+diverging member failing alone."""
 
 import tasrp  # noqa: F401  (before jax: sets the CPU XLA flag)
 
@@ -13,14 +16,14 @@ import jax
 import numpy as np
 import pytest
 
-from tasrp.config import make_run_config
+from tasrp.config import make_run_config, program_config
 from tasrp.evaluate import evaluate_checkpoint, load_trajectory
 from tasrp.job import (
     CHECKPOINT_NAME,
     Throughput,
     _cached_trainer,
-    _program_config,
     chunk_iterations,
+    execute_group,
     execute_run,
 )
 from tasrp.jobs import EvaluationRow, JobContext, JobStopped
@@ -94,7 +97,7 @@ class RecordingContext:
 
 
 def final_state(directory: Path):
-    trainer = _cached_trainer(_program_config(CONFIG)).trainer
+    trainer = _cached_trainer(program_config(CONFIG)).trainer
     return load_checkpoint(directory / CHECKPOINT_NAME, trainer.state_template())
 
 
@@ -198,7 +201,7 @@ def test_another_seed_reuses_the_compiled_trainer_and_trains_differently(
     stopped_and_resumed, tmp_path
 ):
     other = dataclasses.replace(CONFIG, seed=4)
-    assert _cached_trainer(_program_config(other)) is _cached_trainer(_program_config(CONFIG))
+    assert _cached_trainer(program_config(other)) is _cached_trainer(program_config(CONFIG))
     ctx = RecordingContext(tmp_path, stop_at=1)
     with pytest.raises(JobStopped):
         execute_run(other, ctx)
@@ -208,3 +211,144 @@ def test_another_seed_reuses_the_compiled_trainer_and_trains_differently(
     pairs = zip(jax.tree_util.tree_leaves(mine.learner.actor_params),
                 jax.tree_util.tree_leaves(seed3.learner.actor_params), strict=True)
     assert not all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in pairs)
+
+
+# Seed groups: several seeds of one config in one vmapped program (execute_group).
+
+SEEDS = (3, 4)
+GROUP_CONFIGS = [tiny_config(seed=seed) for seed in SEEDS]
+
+
+def leaves(state):
+    return [np.asarray(x) for x in jax.tree_util.tree_leaves(state)]
+
+
+def curve_values(ctx):
+    return {(step, metric): value for step, metric, value in ctx.curves}
+
+
+@pytest.fixture(scope="module")
+def seed4_alone(tmp_path_factory):
+    ctx = RecordingContext(tmp_path_factory.mktemp("seed4-alone"))
+    execute_run(GROUP_CONFIGS[1], ctx)
+    return ctx
+
+
+@pytest.fixture(scope="module")
+def group(tmp_path_factory):
+    contexts = [RecordingContext(tmp_path_factory.mktemp(f"group-{s}")) for s in SEEDS]
+    assert execute_group(GROUP_CONFIGS, contexts) == [None, None]
+    return contexts
+
+
+@pytest.fixture(scope="module")
+def group_stopped_and_resumed(tmp_path_factory):
+    directories = [tmp_path_factory.mktemp(f"group-resumed-{s}") for s in SEEDS]
+    stopped = [RecordingContext(directories[0], stop_at=1), RecordingContext(directories[1])]
+    outcomes = execute_group(GROUP_CONFIGS, stopped)
+    assert [type(o) for o in outcomes] == [JobStopped, JobStopped]
+    after_stop = [final_state(d) for d in directories]
+    resumed = [RecordingContext(d) for d in directories]
+    assert execute_group(GROUP_CONFIGS, resumed) == [None, None]
+    return stopped, after_stop, resumed
+
+
+def test_a_seed_group_trains_each_member_as_it_would_train_alone(
+    group, uninterrupted, seed4_alone
+):
+    for member, alone in zip(group, (uninterrupted, seed4_alone), strict=True):
+        got, want = leaves(final_state(member.checkpoint_dir)), leaves(
+            final_state(alone.checkpoint_dir)
+        )
+        assert len(got) == len(want)
+        for x, y in zip(got, want, strict=True):  # batched matmuls may sum in another order
+            np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-5)
+        mine, theirs = curve_values(member), curve_values(alone)
+        assert sorted(mine) == sorted(theirs) and {s for s, _ in mine} == {32, 64}
+        for key, value in theirs.items():
+            assert mine[key] == pytest.approx(value, rel=1e-3, abs=1e-5, nan_ok=True), key
+        assert [p[:2] for p in member.progress] == [(32, 64), (64, 64)]
+        assert [(r.scenario, r.round) for r in member.evaluations] == [
+            (r.scenario, r.round) for r in alone.evaluations
+        ]
+        assert sorted(kind for kind, _ in member.artifacts) == ["checkpoint", "trajectory",
+                                                               "trajectory"]
+        assert all(path.parent == member.checkpoint_dir for _, path in member.artifacts)
+    assert (2, 2) in _cached_trainer(program_config(CONFIG)).sizes_run  # the vmapped program
+    seed3, seed4 = (leaves(final_state(m.checkpoint_dir)) for m in group)
+    assert not all(np.array_equal(x, y) for x, y in zip(seed3, seed4, strict=True))
+
+
+def test_a_stopped_and_resumed_seed_group_equals_the_uninterrupted_group(
+    group, group_stopped_and_resumed
+):
+    stopped, after_stop, resumed = group_stopped_and_resumed
+    assert [int(s.iteration) for s in after_stop] == [2, 2]  # both saved after chunk 1
+    assert all(ctx.evaluations == [] for ctx in stopped)
+    assert [[p[0] for p in ctx.progress] for ctx in stopped] == [[32], [32]]
+    assert [[p[0] for p in ctx.progress] for ctx in resumed] == [[64], [64]]
+    for whole, first, second in zip(group, stopped, resumed, strict=True):
+        for x, y in zip(leaves(final_state(whole.checkpoint_dir)),
+                        leaves(final_state(second.checkpoint_dir)), strict=True):
+            np.testing.assert_array_equal(x, y)
+        assert first.curves + second.curves == whole.curves
+        assert second.evaluations == whole.evaluations
+
+
+def test_a_partner_at_another_iteration_is_released_untouched(
+    group_stopped_and_resumed, uninterrupted, tmp_path
+):
+    from tasrp.train import save_checkpoint
+
+    lead = RecordingContext(tmp_path / "lead")
+    partner = RecordingContext(tmp_path / "partner")
+    partner.checkpoint_dir.mkdir()
+    lead.checkpoint_dir.mkdir()
+    saved = partner.checkpoint_dir / CHECKPOINT_NAME
+    save_checkpoint(saved, group_stopped_and_resumed[1][1])  # seed 4 at iteration 2
+    before = saved.read_bytes()
+    reports = []
+    outcomes = execute_group(
+        GROUP_CONFIGS, [lead, partner],
+        on_outcome=lambda i, outcome: reports.append((i, outcome, len(lead.calls))),
+    )
+    assert outcomes[0] is None
+    assert isinstance(outcomes[1], JobStopped) and "iteration 2" in str(outcomes[1])
+    assert reports[0] == (1, outcomes[1], 0)  # given back before the lead trained
+    assert reports[1][:2] == (0, None) and len(reports) == 2
+    assert partner.calls == [] and saved.read_bytes() == before
+    # the lead trained alone: the single-run program, bit for bit
+    for x, y in zip(leaves(final_state(lead.checkpoint_dir)),
+                    leaves(final_state(uninterrupted.checkpoint_dir)), strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert lead.curves == uninterrupted.curves and lead.evaluations == uninterrupted.evaluations
+
+
+def test_a_diverging_member_fails_alone_and_the_others_are_released_saved(tmp_path):
+    from tasrp.train import TrainingDivergedError, save_checkpoint, seed_key
+
+    trainer = _cached_trainer(program_config(CONFIG)).trainer
+    contexts = [RecordingContext(tmp_path / str(s)) for s in SEEDS]
+    for ctx in contexts:
+        ctx.checkpoint_dir.mkdir()
+    good = trainer.init(seed_key(SEEDS[1]))
+    bad = good.replace(
+        learner=good.learner.replace(
+            actor_params=jax.tree_util.tree_map(lambda x: x * np.nan, good.learner.actor_params)
+        )
+    )
+    save_checkpoint(contexts[1].checkpoint_dir / CHECKPOINT_NAME, bad)  # iteration 0, NaN
+    outcomes = execute_group(GROUP_CONFIGS, contexts)
+    assert isinstance(outcomes[1], TrainingDivergedError) and outcomes[1].seed_index == 1
+    assert isinstance(outcomes[0], JobStopped) and "seed 4" in str(outcomes[0])
+    kept = final_state(contexts[0].checkpoint_dir)  # seed 3's last good state, saved
+    assert int(kept.iteration) == 0
+    for x, y in zip(leaves(kept), leaves(trainer.init(seed_key(SEEDS[0]))), strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert all(ctx.curves == [] and ctx.evaluations == [] for ctx in contexts)
+
+
+def test_a_group_of_different_programs_is_refused(tmp_path):
+    other = tiny_config(seed=4, learning_rate=1e-3)
+    outcomes = execute_group([CONFIG, other], [RecordingContext(tmp_path)] * 2)
+    assert all(isinstance(o, ValueError) for o in outcomes)

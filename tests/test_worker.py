@@ -19,16 +19,23 @@ import pytest
 from dbfixtures import tiny_grid
 from sqlalchemy import select, update
 
-from tasrp.executors import default_worker_count, visible_gpus, worker_environments
-from tasrp.jobs import JobContext, JobStopped, LeaseLost
+from tasrp.executors import (
+    default_worker_count,
+    start_local_workers,
+    visible_gpus,
+    worker_environments,
+)
+from tasrp.jobs import EvaluationRow, JobContext, JobStopped, LeaseLost
 from tasrp.provenance import capture, git_state, package_versions
-from tasrp.queue import claim_run, enqueue_grid
+from tasrp.queue import claim_run, enqueue_grid, experiment_id, queued_runs
 from tasrp.store.schema import Run
 from tasrp.worker import (
     DatabaseJobContext,
     JobUnavailableError,
     WorkerOptions,
+    claim_partners,
     install_stop_signals,
+    load_execute_group,
     load_execute_run,
     run_worker,
 )
@@ -179,6 +186,8 @@ def test_missing_job_module_is_reported(monkeypatch):
     monkeypatch.setitem(sys.modules, "tasrp.job", None)
     with pytest.raises(JobUnavailableError, match=r"tasrp\.job\.execute_run"):
         load_execute_run()
+    with pytest.raises(JobUnavailableError, match=r"tasrp\.job\.execute_group"):
+        load_execute_group()
 
 
 def test_stop_signals_set_the_stop_flag():
@@ -279,3 +288,204 @@ def test_provenance_is_stored_on_the_run(db, db_target, tmp_path):
         ).one()
     assert commit == capture(with_device=False).git_commit
     assert "sqlalchemy" in versions and python == ".".join(map(str, sys.version_info[:3]))
+
+
+# Seed groups: `execute_group` fakes that write every evaluation round (or fail, or stop).
+
+
+def _complete(config, ctx) -> None:
+    """What a finished run writes: every (scenario, round) of its protocol."""
+    ctx.write_evaluations([
+        EvaluationRow(
+            scenario=scenario, round=index, instances=config.eval.instances, success_rate=0.5,
+            obstacle_crash_rate=0.0, boundary_crash_rate=0.0, inter_uav_collisions=0,
+        )
+        for scenario in config.eval.scenarios for index in range(config.eval.rounds)
+    ])
+
+
+def _seed_groups_fixture(db) -> None:
+    """Runs 1 mappo seed 0, 2 tasrp seed 0 (grid `a`), 3 and 4 mappo seeds 1, 2 (grid `b`,
+    whose seed 0 is run 1): three seeds of one config, not contiguous, and another algorithm."""
+    enqueue_grid(db, tiny_grid(name="a", algorithms="[mappo, tasrp]", seeds="[0]"))
+    enqueue_grid(db, tiny_grid(name="b", seeds="[0, 1, 2]"))
+
+
+def test_a_seed_group_trains_the_seeds_of_one_config_in_one_call(db, db_target, tmp_path):
+    _seed_groups_fixture(db)
+    calls = []
+
+    def group(configs, contexts, on_outcome=None):
+        calls.append([(ctx.lease.run_id, config.algorithm, config.seed)
+                      for config, ctx in zip(configs, contexts, strict=True)])
+        assert len({ctx.checkpoint_dir for ctx in contexts}) == len(contexts)
+        for config, ctx in zip(configs, contexts, strict=True):
+            assert _run(db, ctx.lease.run_id).status == "running"
+            _complete(config, ctx)
+        return [None] * len(configs)
+
+    summary = run_worker(_options(db_target, tmp_path, seed_group=3), execute_group=group)
+    assert calls == [[(1, "mappo", 0), (3, "mappo", 1), (4, "mappo", 2)], [(2, "tasrp", 0)]]
+    assert sorted(summary.done) == [1, 2, 3, 4] and summary.handled == 4
+    runs = [_run(db, i) for i in (1, 2, 3, 4)]
+    assert [(r.status, r.attempts) for r in runs] == [("done", 1)] * 4  # none claimed twice
+    assert all(r.git_commit == capture(with_device=False).git_commit for r in runs)
+
+
+def test_seed_groups_stay_within_size_and_max_runs(db, db_target, tmp_path):
+    enqueue_grid(db, tiny_grid(seeds="[0, 1, 2, 3, 4]"))
+    sizes = []
+
+    def group(configs, contexts, on_outcome=None):
+        sizes.append([config.seed for config in configs])
+        for config, ctx in zip(configs, contexts, strict=True):
+            _complete(config, ctx)
+        return [None] * len(configs)
+
+    options = _options(db_target, tmp_path, seed_group=2, max_runs=3)
+    summary = run_worker(options, execute_group=group)
+    assert sizes == [[0, 1], [2]] and summary.done == [1, 2, 3]
+    assert _run(db, 4).status == "queued"
+
+
+def test_each_member_of_a_seed_group_gets_its_own_outcome(db, db_target, tmp_path):
+    enqueue_grid(db, tiny_grid(seeds="[0, 1, 2]", max_attempts=2))
+    calls = []
+
+    def group(configs, contexts, on_outcome=None):
+        calls.append([config.seed for config in configs])
+        outcomes = []
+        for config, ctx in zip(configs, contexts, strict=True):
+            if config.seed == 1:
+                outcomes.append(RuntimeError("seed 1 broke"))
+            else:
+                _complete(config, ctx)
+                outcomes.append(None)
+        return outcomes
+
+    summary = run_worker(_options(db_target, tmp_path, seed_group=3), execute_group=group)
+    assert calls == [[0, 1, 2], [1]]  # the retry of seed 1 alone (nothing else queued)
+    assert (summary.done, summary.retried, summary.failed) == ([1, 3], [2], [2])
+    assert [(r.status, r.attempts) for r in (_run(db, 1), _run(db, 2), _run(db, 3))] == [
+        ("done", 1), ("failed", 2), ("done", 1)
+    ]
+    assert _run(db, 2).error.startswith("attempt 2: RuntimeError: seed 1 broke")
+
+
+def test_a_stopped_seed_group_goes_back_to_the_queue_without_using_attempts(
+    db, db_target, tmp_path
+):
+    enqueue_grid(db, tiny_grid(seeds="[0, 1, 2]", max_attempts=1))
+    stop = threading.Event()
+
+    def stops(configs, contexts, on_outcome=None):
+        stop.set()
+        assert all(ctx.should_stop() for ctx in contexts)
+        return [JobStopped("stopped")] * len(configs)
+
+    summary = run_worker(
+        _options(db_target, tmp_path, seed_group=3), execute_group=stops, stop_requested=stop
+    )
+    assert summary.released == [1, 2, 3]
+    assert [(r.status, r.attempts) for r in (_run(db, i) for i in (1, 2, 3))] == [
+        ("queued", 0)
+    ] * 3
+
+
+def test_outcomes_reported_early_are_recorded_at_once(db, db_target, tmp_path):
+    """A partner execute_group leaves out (its checkpoint at another iteration: JobStopped)
+    is back in the queue, attempt not counted, before the others train; a member evaluated
+    first is done before the next one is."""
+    enqueue_grid(db, tiny_grid(seeds="[0, 1, 2]", max_attempts=1))
+    seen = []
+
+    def group(configs, contexts, on_outcome=None):
+        on_outcome(1, JobStopped("checkpoint at iteration 2, its seed group's lead at 0"))
+        seen.append([(r.status, r.attempts) for r in (_run(db, i) for i in (1, 2, 3))])
+        _complete(configs[0], contexts[0])
+        on_outcome(0, None)
+        on_outcome(0, RuntimeError("reported twice: the first report holds"))
+        seen.append([_run(db, i).status for i in (1, 2, 3)])
+        _complete(configs[2], contexts[2])
+        return [None, JobStopped("again"), None]
+
+    summary = run_worker(_options(db_target, tmp_path, seed_group=3, max_runs=3),
+                         execute_group=group)
+    assert seen == [[("running", 1), ("queued", 0), ("running", 1)],
+                    ["done", "queued", "running"]]
+    assert (sorted(summary.done), summary.released) == ([1, 3], [2])
+    assert [(_run(db, i).status, _run(db, i).attempts) for i in (1, 2, 3)] == [
+        ("done", 1), ("queued", 0), ("done", 1)
+    ]
+
+
+def test_a_group_that_raises_fails_every_member_and_a_lost_member_is_left(
+    db, db_target, tmp_path
+):
+    enqueue_grid(db, tiny_grid(seeds="[0, 1]", max_attempts=1))
+
+    def raises(configs, contexts, on_outcome=None):
+        raise RuntimeError("the whole group broke")
+
+    summary = run_worker(_options(db_target, tmp_path, seed_group=2), execute_group=raises)
+    assert summary.failed == [1, 2]
+    assert all("the whole group broke" in _run(db, i).error for i in (1, 2))
+
+    enqueue_grid(db, tiny_grid(name="again", seeds="[5, 6]"))
+
+    def loses_second(configs, contexts, on_outcome=None):
+        with db.session() as session:  # another worker reclaimed the second member
+            session.execute(update(Run).where(Run.id == contexts[1].lease.run_id)
+                            .values(worker_id="w-other"))
+        _complete(configs[0], contexts[0])
+        with pytest.raises(LeaseLost):
+            contexts[1].heartbeat()
+        return [None, LeaseLost("taken")]
+
+    options = _options(db_target, tmp_path, seed_group=2, experiment="again", max_runs=2)
+    summary = run_worker(options, execute_group=loses_second)
+    assert (summary.done, summary.lost) == ([3], [4])
+    assert (_run(db, 4).status, _run(db, 4).worker_id) == ("running", "w-other")
+
+
+def test_partners_are_queued_runs_of_the_same_program_and_scope(db, tmp_path):
+    _seed_groups_fixture(db)
+    enqueue_grid(db, tiny_grid(name="c", noise="[noisy]", seeds="[0]"))  # run 5
+    scope_b = experiment_id(db, "b")
+    assert [i for i, _ in queued_runs(db)] == [1, 2, 3, 4, 5]
+    assert [i for i, _ in queued_runs(db, like=1)] == [3, 4]  # pre-filter: same cell
+    assert [i for i, _ in queued_runs(db, experiment=experiment_id(db, "a"), like=1)] == []
+    options = WorkerOptions(db="unused", worker_id="w-test")
+    lead = claim_run(db, "w-test", experiment=scope_b)  # run 1, also in grid b
+    from tasrp.grid import config_from_json
+
+    config = config_from_json(lead.config_json)
+    taken = claim_run(db, "w-other", run_id=3)  # another worker got seed 1 first
+    assert taken is not None
+    partners = claim_partners(db, lead, config, 5, options, scope_b)
+    assert [(p.run_id, c.seed) for p, c in partners] == [(4, 2)]
+    assert _run(db, 4).worker_id == "w-test" and _run(db, 2).status == "queued"
+    assert claim_partners(db, lead, config, 0, options, scope_b) == []
+
+
+def test_local_workers_are_started_with_the_seed_group(monkeypatch, tmp_path):
+    started = []
+
+    class FakePopen:
+        def __init__(self, command, **kwargs):
+            started.append((command, kwargs["env"]))
+
+    monkeypatch.setattr("tasrp.executors.subprocess.Popen", FakePopen)
+    workers = start_local_workers(
+        "sqlite:///secret.db", 2, experiment="e", checkpoints=tmp_path, lease_seconds=30.0,
+        log_dir=tmp_path / "logs", gpus=[], seed_group=3,
+    )
+    for worker in workers:
+        worker.close()
+    assert [command[command.index("--seed-group") + 1] for command, _ in started] == ["3", "3"]
+    assert all(env["TASRP_DB"] == "sqlite:///secret.db" for _, env in started)
+
+
+def test_a_seed_group_below_one_is_refused(db, db_target, tmp_path):
+    with pytest.raises(ValueError, match="seed_group"):
+        run_worker(_options(db_target, tmp_path, seed_group=0), execute=lambda c, x: None)
