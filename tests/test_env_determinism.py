@@ -17,7 +17,7 @@ from tasrp.env.batched import BatchedPursuitEnv  # before jax: `import tasrp` se
 import jax
 
 STEPS = 30
-RESET_SLOTS = 3  # steps with 1-3 finished envs take the compacted path, more the fallback
+RESET_SLOTS = 3  # steps with 1-3 finished envs take one reset round, more take several
 BATCHED = BatchedPursuitEnv(ENV, BATCH, reset_slots=RESET_SLOTS)
 batched_step = jax.jit(BATCHED.step)
 
@@ -73,9 +73,9 @@ def test_rollout_ends_episodes_every_way(vmapped):
     assert not (failure & truncated).any()
     assert failure.sum() > 0 and truncated.sum() > 0
     per_step = done.sum(1)
-    assert (per_step == 1).any()  # compacted path, one slot used
-    assert ((per_step > 1) & (per_step <= RESET_SLOTS)).any()  # compacted, several slots
-    assert (per_step > RESET_SLOTS).any()  # fallback: every env draws
+    assert (per_step == 1).any()  # one round, one slot used
+    assert ((per_step > 1) & (per_step <= RESET_SLOTS)).any()  # one round, several slots
+    assert (per_step > RESET_SLOTS).any()  # several rounds
 
 
 def test_batched_step_matches_vmapped_step_exactly(vmapped, compacted):

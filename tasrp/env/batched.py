@@ -3,10 +3,13 @@
 Drawing a layout (rejection sampling of starts, rule and random obstacles) costs several
 physics steps. `PursuitEnv.step` draws one for every env on every step because under
 `vmap` both sides of a per-env condition are computed. Here the step is vmapped without
-the reset, then up to `reset_slots` done envs are compacted (`jnp.nonzero` with a fixed
-size) and only those draw fresh episodes; if more envs finish in one step, every env
-draws (a rare, still exact fallback). The fresh episode of env b comes from env b's own
-key exactly as in `PursuitEnv.step`, so both paths give identical trajectories.
+the reset, then the done envs are compacted (`jnp.nonzero` with a fixed size) in rounds of
+`reset_slots` and only those draw fresh episodes. The first round always runs; further
+rounds run only on the rare steps where more envs finish (a `while` loop, so a step costs
+ceil(done / reset_slots) rounds rather than a draw for every env, also when the step is
+vmapped over seeds, where a `lax.cond` would compute both branches). The fresh episode of
+env b comes from env b's own key exactly as in `PursuitEnv.step`, so both give identical
+trajectories.
 """
 
 from __future__ import annotations
@@ -33,28 +36,34 @@ class BatchedPursuitEnv:
     def step(self, state: State, action: Array) -> State:
         stepped, reset_keys = jax.vmap(self.env.transition)(state, action)
         done = stepped.done > 0
+        slots = self.reset_slots
+        # Round r resets the done envs whose rank among the done ones is in [r S, (r+1) S).
+        rank = jnp.cumsum(done) - 1
+        rounds = (done.sum() + slots - 1) // slots
 
-        def compact(stepped: State) -> State:
-            (idx,) = jnp.nonzero(done, size=self.reset_slots, fill_value=self.num_envs)
-            payload = jax.vmap(self.env.reset_payload)(
-                reset_keys[jnp.minimum(idx, self.num_envs - 1)]
-            )
-            valid = idx < self.num_envs
-            # Scatter the fresh episodes to their envs; the fill index points past the end
-            # and is dropped.
-            full = jax.tree.map(
-                lambda leaf, new: (
-                    jnp.zeros_like(new, shape=(self.num_envs,) + new.shape[1:])
-                    .at[jnp.where(valid, idx, self.num_envs)]
-                    .set(new, mode="drop")
-                ),
-                payload,
-                payload,
-            )
-            return apply_reset(stepped, full, done)
+        def reset_round(r: Array, current: State) -> State:
+            return self.reset_compacted(current, reset_keys, done & (rank // slots == r))
 
-        def everyone(stepped: State) -> State:
-            payload = jax.vmap(self.env.reset_payload)(reset_keys)
-            return apply_reset(stepped, payload, done)
+        first = self.reset_compacted(stepped, reset_keys, done & (rank < slots))
+        return jax.lax.fori_loop(1, rounds, reset_round, first)
 
-        return jax.lax.cond(done.sum() > self.reset_slots, everyone, compact, stepped)
+    def reset_compacted(self, stepped: State, reset_keys: Array, mask: Array) -> State:
+        """Fresh episodes for the envs in `mask`, of which there must be <= `reset_slots`.
+
+        One round of `step`'s reset; a method of its own so that bench/env_throughput.py
+        can time it alone.
+        """
+        (idx,) = jnp.nonzero(mask, size=self.reset_slots, fill_value=self.num_envs)
+        payload = jax.vmap(self.env.reset_payload)(reset_keys[jnp.minimum(idx, self.num_envs - 1)])
+        valid = idx < self.num_envs
+        # Scatter the fresh episodes to their envs; the fill index points past the end and
+        # is dropped.
+        full = jax.tree.map(
+            lambda new: (
+                jnp.zeros_like(new, shape=(self.num_envs,) + new.shape[1:])
+                .at[jnp.where(valid, idx, self.num_envs)]
+                .set(new, mode="drop")
+            ),
+            payload,
+        )
+        return apply_reset(stepped, full, mask)
