@@ -5,7 +5,7 @@
 # into $OUT. Runs continue exactly where they stopped in the next command.
 #
 #   device run, carrying .whl and .device_state:
-#     TASRP_COMMIT=<sha> bash scripts/gpu.sh bash scripts/device_run.sh experiments/paper-main.yaml 420 [WORKERS]
+#     TASRP_COMMIT=<sha> bash scripts/gpu.sh bash scripts/device_run.sh experiments/paper-main.yaml 420 [WORKERS [SEED_GROUP]]
 #   then here:
 #     bash scripts/device_collect.sh <files_at>
 #
@@ -18,6 +18,9 @@ BUDGET=${2:?seconds}
 # Workers on the one GPU (default 1). More than one share it without preallocating
 # (tasrp.executors.worker_environments): runs at 1,024 envs leave most of an H100 idle.
 WORKERS=${3:-1}
+# Runs that differ only in seed trained as one vmapped program per worker (default 1; see
+# docs/platform.md "Seed groups"): the three seeds of a paper-main cell in one program.
+SEED_GROUP=${4:-1}
 NAME=$(python3 -c "import sys, yaml; print(yaml.safe_load(open(sys.argv[1]))['name'])" "$GRID")
 STATE=.device_state/$NAME/state.tar.gz
 WORK=/tmp/tasrp-work  # the same path in every command: recorded artifact paths stay valid
@@ -29,7 +32,7 @@ started=$(date +%s)
 # the run summary, the run list and the workers' logs.
 LOG="$OUT/log-$NAME.txt"
 timeout -s INT -k 100 "$BUDGET" python3 -m tasrp.cli run "$GRID" --db "$WORK/tasrp.db" \
-  --checkpoints "$WORK/checkpoints" --log-dir "$WORK/logs" --workers "$WORKERS" --json \
+  --checkpoints "$WORK/checkpoints" --log-dir "$WORK/logs" --workers "$WORKERS" --seed-group "$SEED_GROUP" --json \
   > "$LOG"
 echo "tasrp run: exit $? after $(( $(date +%s) - started )) s" | tee -a "$LOG"
 python3 -m tasrp.cli runs list --db "$WORK/tasrp.db" --experiment "$NAME" --json >> "$LOG"
