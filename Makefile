@@ -22,8 +22,11 @@ demo: $(STAMP)
 	JAX_PLATFORMS=cpu $(BIN)/tasrp report --all --db tasrp.db --out reports/quickstart
 	@echo "Report: reports/quickstart/README.md"
 
+# Two pytest-xdist workers (CI has 2 cores): about 18 min instead of 23 there. The smoke
+# grid's tests share one worker (tests/conftest.py), so it trains once.
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q
+	JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
 lint: $(STAMP)
 	$(BIN)/ruff check tasrp tests bench

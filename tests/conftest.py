@@ -71,3 +71,11 @@ def smoke_run(tmp_path_factory) -> SmokeRun:
         cwd=workdir, env=env, capture_output=True, text=True, timeout=1800,
     )
     return SmokeRun(workdir, completed)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under pytest-xdist (`make test` runs `-n 2 --dist loadgroup`), keep every test of the
+    session-scoped smoke run on one worker, so the smoke grid trains once, not once per worker."""
+    for item in items:
+        if "smoke_run" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group("smoke_run"))

@@ -39,11 +39,11 @@ def learning_config(algorithm: str):
     )
 
 
-def evaluation_return(trainer: Trainer, state, key) -> float:
-    """Mean undiscounted env return of the first episode of EVAL_ENVS fixed-key envs under the
-    deterministic mean action (the same starts for every policy compared)."""
+def make_evaluation(trainer: Trainer):
+    """`(state, key) -> mean return`: the undiscounted env return of the first episode of
+    EVAL_ENVS fixed-key envs under the deterministic mean action (the same starts for every
+    policy compared). Compiled once, used before and after training."""
     batched = BatchedPursuitEnv(trainer.program.env, EVAL_ENVS)
-    params = trainer.policy_params(state)
 
     @jax.jit
     def run(params, key):
@@ -62,9 +62,12 @@ def evaluation_return(trainer: Trainer, state, key) -> float:
         (_, alive, total), _ = jax.lax.scan(step, start, None, length=EPISODE)
         return jnp.mean(total), jnp.max(alive)
 
-    mean_return, still_running = run(params, key)
-    assert float(still_running) == 0.0  # every episode ended within EPISODE actions
-    return float(mean_return)
+    def evaluation_return(state, key) -> float:
+        mean_return, still_running = run(trainer.policy_params(state), key)
+        assert float(still_running) == 0.0  # every episode ended within EPISODE actions
+        return float(mean_return)
+
+    return evaluation_return
 
 
 @pytest.mark.slow
@@ -73,10 +76,11 @@ def test_training_clearly_beats_the_untrained_policy(algorithm):
     trainer = Trainer(learning_config(algorithm))
     state = trainer.init(seed_key(0))
     eval_key = seed_key(99)
-    before = evaluation_return(trainer, state, eval_key)
+    evaluation_return = make_evaluation(trainer)
+    before = evaluation_return(state, eval_key)
     for _ in range(CHUNKS):
         state, metrics = trainer.run_chunk(state, CHUNK)
-    after = evaluation_return(trainer, state, eval_key)
+    after = evaluation_return(state, eval_key)
     assert after > before + MARGIN, (algorithm, before, after)
     # The training episodes improved too (env returns of the last chunk's episodes).
     last = metrics["episodes"]
