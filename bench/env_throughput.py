@@ -28,6 +28,7 @@ random actions, to say where the gap between the full step and the bare MJX step
 
     python bench/env_throughput.py --envs 1024 4096 16384 65536 --scenario mixed
     python bench/env_throughput.py --envs 1024 16384 --repeats 3 --breakdown
+    python bench/env_throughput.py --envs 1024 --breakdown --warmup 200   # past the crash wave
 """
 
 from __future__ import annotations
@@ -82,8 +83,10 @@ def measure(
     per_env_reset: bool,
     reset_slots: int | None = None,
     breakdown: bool = False,
+    warmup: int = 0,
 ) -> dict[str, float]:
-    """One row: bare MJX and full env step rates at `num_envs` (and the breakdown)."""
+    """One row: bare MJX and full env step rates at `num_envs` (and the breakdown), timed
+    from the common reset or, with `warmup` > 0, from the state `warmup` random actions later."""
     env = make_env(scenario=scenario, noise=noise)
     batched = BatchedPursuitEnv(env, num_envs, reset_slots)
     state = jax.jit(batched.reset)(jax.random.PRNGKey(0))
@@ -95,6 +98,18 @@ def measure(
 
     def actions(t: Array) -> Array:
         return base + 0.3 * jax.random.normal(jax.random.fold_in(noise_key, t), (num_envs, 2, 4))
+
+    if warmup:
+        # Past the crash wave the envs' episodes are out of step with each other, as in a
+        # training run, so every timed step sees a steady share of done envs.
+        @jax.jit
+        def warm(st: State) -> State:
+            def body(carry: State, t: Array) -> tuple[State, None]:
+                return batched.step(carry, actions(ROLLOUT + t)), None
+
+            return jax.lax.scan(body, st, jnp.arange(warmup))[0]
+
+        state = warm(state)
 
     @jax.jit
     def bare(pipeline_state):
@@ -134,6 +149,7 @@ def measure(
     row = {
         "num_envs": num_envs,
         "reset_slots": batched.reset_slots,
+        "warmup_actions": warmup,
         "bare_mjx_steps_per_s": steps / t_bare,
         "env_steps_per_s": steps / t_full,
         "ratio_to_bare": t_bare / t_full,
@@ -315,7 +331,15 @@ def main() -> None:
         action="store_true",
         help="also time the step's pieces (transition, compacted reset, observation, ...)",
     )
+    parser.add_argument(
+        "--warmup",
+        type=int,
+        default=0,
+        help="random actions to run (untimed) before timing, so episodes are out of step",
+    )
     args = parser.parse_args()
+    if args.warmup < 0:
+        parser.error(f"--warmup must be >= 0, got {args.warmup}")
     header = {
         "benchmark": "env_throughput",
         **provenance(),
@@ -327,7 +351,7 @@ def main() -> None:
     for n in args.envs:
         for slots in args.reset_slots:
             options = (args.scenario, args.noise, args.repeats, args.per_env_reset, slots or None)
-            rows.append(measure(n, *options, breakdown=args.breakdown))
+            rows.append(measure(n, *options, breakdown=args.breakdown, warmup=args.warmup))
         # Written after every size, so a time limit that cuts a later size keeps the earlier.
         write_result(args.name, {**header, "rows": rows})
 
