@@ -108,8 +108,6 @@ class Throughput:
         return self.all_steps / self.all_seconds if self.all_seconds > 0 else 0.0
 
 
-
-
 def _iteration(state: TrainState) -> int:
     """Completed iterations of a state (of the first seed of a stacked one)."""
     return int(np.asarray(state.iteration).reshape(-1)[0])

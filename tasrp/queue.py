@@ -149,6 +149,11 @@ def experiment_id(db: Database, name: str) -> int:
     return found
 
 
+def _in_experiment(experiment: int) -> ColumnElement[bool]:
+    """The run belongs to experiment `experiment` (its id)."""
+    return Run.id.in_(select(ExperimentRun.run_id).where(ExperimentRun.experiment_id == experiment))
+
+
 def _owned(lease: Lease) -> ColumnElement[bool]:
     """The lease's (run, worker, attempt) still holds the run."""
     return (
@@ -201,8 +206,7 @@ def claim_run(
         now = db_epoch()
         candidate = select(Run.id).where(Run.status == "queued")
         if experiment is not None:
-            members = select(ExperimentRun.run_id).where(ExperimentRun.experiment_id == experiment)
-            candidate = candidate.where(Run.id.in_(members))
+            candidate = candidate.where(_in_experiment(experiment))
         if run_id is not None:
             candidate = candidate.where(Run.id == run_id)
         candidate = candidate.order_by(Run.id).limit(1).with_for_update(skip_locked=True)
@@ -242,8 +246,7 @@ def queued_runs(
     """
     query = select(Run.id, Run.config_json).where(Run.status == "queued")
     if experiment is not None:
-        members = select(ExperimentRun.run_id).where(ExperimentRun.experiment_id == experiment)
-        query = query.where(Run.id.in_(members))
+        query = query.where(_in_experiment(experiment))
     with db.session(write=False) as session:
         if like is not None:
             lead = session.execute(
@@ -363,8 +366,7 @@ def status_counts(db: Database, experiment: int | None = None) -> dict[str, int]
     """Number of runs per status (every status present, zero where none)."""
     query = select(Run.status, func.count()).group_by(Run.status)
     if experiment is not None:
-        members = select(ExperimentRun.run_id).where(ExperimentRun.experiment_id == experiment)
-        query = query.where(Run.id.in_(members))
+        query = query.where(_in_experiment(experiment))
     with db.session(write=False) as session:
         counts = dict(session.execute(query).all())
     return {status: counts.get(status, 0) for status in ("queued", "running", "done", "failed")}
