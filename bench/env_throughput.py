@@ -20,9 +20,9 @@ random actions, to say where the gap between the full step and the bare MJX step
   (part of `transition`); share = its time / gap.
 * `actions`: drawing the benchmark's random actions (also inside `transition` and the
   full step, not in the bare step: a benchmark artefact); share = its time / gap.
-* `step_one_round`: the full step with its first reset round only, no loop for further
-  rounds (exact only while no step has more than `reset_slots` done envs); share =
-  (full - step_one_round) / gap, what the loop and its extra rounds cost.
+* `step_one_round`: the full step capped at its first reset round (`max_rounds=1`; exact
+  only while no step has more than `reset_slots` done envs); share = (full -
+  step_one_round) / gap, what the loop and its extra rounds cost.
 * `rest_gap_share`: (full - transition - compact_reset_only x rounds) / gap, the glue
   left over (the done count and ranks, the loop's predicate).
 
@@ -247,10 +247,7 @@ def breakdown_calls(
     @jax.jit
     def step_one_round(st: State) -> tuple[State, Array]:
         def body(carry: State, t: Array) -> tuple[State, Array]:
-            nxt, keys = transition(carry, actions(t))
-            done = nxt.done > 0
-            first = done & (jnp.cumsum(done) <= batched.reset_slots)
-            nxt = batched.reset_compacted(nxt, keys, first)
+            nxt = batched.step(carry, actions(t), max_rounds=1)
             return nxt, nxt.done.sum()
 
         return jax.lax.scan(body, st, jnp.arange(ROLLOUT))

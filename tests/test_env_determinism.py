@@ -83,6 +83,24 @@ def test_batched_step_matches_vmapped_step_exactly(vmapped, compacted):
         assert_same(compacted[t], vmapped[t])
 
 
+def test_capped_step_resets_only_the_first_round(vmapped):
+    """`max_rounds=1` (the benchmark's `step_one_round`): the first `reset_slots` done envs,
+    in index order, get their fresh episodes; later done envs keep their final state."""
+    k_act = jax.random.split(jax.random.PRNGKey(42))[1]
+    capped_step = jax.jit(lambda s, a: BATCHED.step(s, a, max_rounds=1))
+    t = next(t for t in range(STEPS) if (vmapped[t + 1].done > 0).sum() > RESET_SLOTS)
+    capped = jax.device_get(capped_step(vmapped[t], actions(k_act, t)))
+    done = np.flatnonzero(vmapped[t + 1].done > 0)
+    first, later = done[:RESET_SLOTS], done[RESET_SLOTS:]
+    np.testing.assert_array_equal(capped.done, vmapped[t + 1].done)
+    for b in first:
+        np.testing.assert_array_equal(capped.info["uav_pos"][b], vmapped[t + 1].info["uav_pos"][b])
+        assert capped.info["step"][b] == 0
+    for b in later:
+        assert capped.info["step"][b] == vmapped[t].info["step"][b] + 1
+        assert not np.array_equal(capped.info["obstacles"][b], vmapped[t + 1].info["obstacles"][b])
+
+
 def test_auto_reset_draws_a_new_episode(vmapped):
     resets = 0
     for before, after in zip(vmapped[:-1], vmapped[1:], strict=True):

@@ -33,13 +33,17 @@ class BatchedPursuitEnv:
     def reset(self, key: Array) -> State:
         return jax.vmap(self.env.reset)(jax.random.split(key, self.num_envs))
 
-    def step(self, state: State, action: Array) -> State:
+    def step(self, state: State, action: Array, max_rounds: int | None = None) -> State:
+        """One step of every env; `max_rounds` caps the reset rounds (the benchmark's
+        `step_one_round` times the step with 1), leaving later done envs un-reset."""
         stepped, reset_keys = jax.vmap(self.env.transition)(state, action)
         done = stepped.done > 0
         slots = self.reset_slots
         # Round r resets the done envs whose rank among the done ones is in [r S, (r+1) S).
         rank = jnp.cumsum(done) - 1
         rounds = (done.sum() + slots - 1) // slots
+        if max_rounds is not None:
+            rounds = jnp.minimum(rounds, max_rounds)
 
         def reset_round(r: Array, current: State) -> State:
             return self.reset_compacted(current, reset_keys, done & (rank // slots == r))
