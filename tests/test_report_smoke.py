@@ -107,3 +107,17 @@ def test_a_baseline_made_from_the_smoke_database_passes_on_it(smoke_db, tmp_path
     checked = CliRunner().invoke(app, ["check", str(path), "--db", smoke_db])
     assert checked.exit_code == 0, checked.output
     assert "24 compared: 24 pass, 0 fail, 0 missing" in checked.output
+
+
+def test_the_versioned_ci_baseline_passes_on_this_commits_smoke_run(smoke_db):
+    """The CI metric gate: `tasrp check registry/baselines/ci.json` (the real entry point) on
+    the smoke grid this session trained afresh; a regression past a tolerance fails here."""
+    import subprocess
+
+    checked = subprocess.run(
+        [str(ROOT / ".venv" / "bin" / "tasrp"), "check", str(ROOT / "registry/baselines/ci.json"),
+         "--db", smoke_db],
+        capture_output=True, text=True, timeout=600, check=False,
+    )
+    assert checked.returncode == 0, checked.stdout[-3000:] + checked.stderr[-3000:]
+    assert "0 fail, 0 missing" in checked.stdout
