@@ -22,11 +22,16 @@ demo: $(STAMP)
 	JAX_PLATFORMS=cpu $(BIN)/tasrp report --all --db tasrp.db --out reports/quickstart
 	@echo "Report: reports/quickstart/README.md"
 
-# Two pytest-xdist workers (CI has 2 cores): about 18 min instead of 23 there. The smoke
-# grid's tests share one worker (tests/conftest.py), so it trains once.
+# Two pytest-xdist workers (CI has 2 cores). The smoke grid's tests share one worker
+# (tests/conftest.py), so it trains once. Most of the suite's time is XLA compiling: the
+# tests, their worker subprocesses and the smoke grid share one persistent compilation
+# cache, fresh for each `make test` (a program compiled once is loaded, not rebuilt).
 TEST_WORKERS ?= 2
 test: $(STAMP)
-	JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
+	@cache=$$(mktemp -d -t tasrp-jax-cache.XXXXXX); \
+	JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=$$cache \
+	  $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup; \
+	status=$$?; rm -rf "$$cache"; exit $$status
 
 lint: $(STAMP)
 	$(BIN)/ruff check tasrp tests bench
