@@ -91,6 +91,7 @@ def test_paper_grids_use_table5_budget_and_protocol():
             assert cell.config.train == TrainConfig()  # Table 5, 409,600,000 transitions
             assert (cell.config.eval.rounds, cell.config.eval.instances) == (10, 512)
             assert cell.config.eval.scenarios == ("random", "blocking", "gate")
+            assert cell.config.env.cost_shaping_weight == 0.25  # the calibrated weight
 
 
 def test_ablation_grid_sets_the_flags_of_each_name():
@@ -115,6 +116,8 @@ def test_paper_grids_share_their_common_runs():
     # tasrp, mappo, happo x clean x 3 seeds; tasrp x 3 seeds.
     assert len(hashes["paper-main"] & hashes["paper-noise"]) == 9
     assert len(hashes["paper-main"] & hashes["paper-ablation"]) == 3
+    (first,) = load_grid(EXPERIMENTS / "paper-tasrp-seed0.yaml").cells
+    assert first.config.config_hash() in hashes["paper-main"]
 
 
 def test_smoke_budget_is_three_iterations():
