@@ -7,12 +7,15 @@ cd "$(dirname "$0")/.."
 FILES=${1:?the folder the device reply names as files_at}
 TASRP=${TASRP:-.venv/bin/tasrp}
 PYTHON=${PYTHON:-.venv/bin/python}
-for archive in "$FILES"/state-*.tar.gz; do
+# A state comes whole (state-<name>.tar.gz) or, when larger than one returned file may be,
+# in parts (state-<name>.tar.gz.part00, ...; scripts/device_state.py joins them).
+shopt -s nullglob
+for first in "$FILES"/state-*.tar.gz "$FILES"/state-*.tar.gz.part00; do
+  archive=${first%.part00}
   name=$(basename "$archive" .tar.gz); name=${name#state-}
-  mkdir -p ".device_state/$name"
-  cp "$archive" ".device_state/$name/state.tar.gz"
+  "$PYTHON" scripts/device_state.py join "$archive" ".device_state/$name/state.tar.gz"
   work=$(mktemp -d)
-  "$PYTHON" scripts/device_state.py unpack "$archive" "$work"
+  "$PYTHON" scripts/device_state.py unpack ".device_state/$name/state.tar.gz" "$work"
   "$TASRP" db merge "$work/tasrp.db" --into registry/results.db \
     --source-checkpoints "$work/checkpoints" --artifacts registry/artifacts
   rm -rf "$work"

@@ -3,12 +3,18 @@ checkpoints of unfinished runs, packed into one file under $OUT and carried into
 
     python scripts/device_state.py unpack .device_state/paper-main/state.tar.gz /tmp/tasrp-work
     python scripts/device_state.py pack /tmp/tasrp-work $OUT/state-paper-main.tar.gz
+    python scripts/device_state.py join <files_at>/state-paper-main.tar.gz \
+        .device_state/paper-main/state.tar.gz
 
 The work folder has the same path in every command, so the artifact paths the workers
 recorded stay valid. Packing keeps the database (with its WAL folded in), every file of
 unfinished runs (their `latest.msgpack` resumes them) and the trajectory files of done runs;
 it drops the final training states of done runs (9 MB each at 1,024 envs, not needed to
-resume, report or merge), so the state stays inside the device tool's 16 MiB per file.
+resume, report or merge). An unfinished run's checkpoint is still about 9 MB (two thirds of
+it the 1,024 envs' physics state, which exact resumption needs), so a seed group of three
+in flight does not fit the device tool's 16 MiB per returned file: an archive larger than
+PART_BYTES is written as `<archive>.part00`, `.part01`, ... instead, and `join` puts the
+parts back together here.
 """
 
 from __future__ import annotations
@@ -21,6 +27,8 @@ from pathlib import Path
 DB_NAME = "tasrp.db"
 CHECKPOINTS = "checkpoints"
 FINAL_STATE = "latest.msgpack"
+PART_BYTES = 15 * 2**20  # under the 16 MiB the device returns per file
+RETURN_BYTES = 64 * 2**20  # what the device returns in all
 
 
 def done_hashes(db_path: Path) -> set[str]:
@@ -30,8 +38,9 @@ def done_hashes(db_path: Path) -> set[str]:
         return {row[0] for row in rows}
 
 
-def pack(work: Path, archive: Path) -> list[str]:
-    """Write `archive` (tar.gz) from `work`; returns the member names."""
+def pack(work: Path, archive: Path, part_bytes: int = PART_BYTES) -> list[str]:
+    """Write `archive` (tar.gz) from `work`, in parts when it is larger than `part_bytes`;
+    returns the member names."""
     db_path = work / DB_NAME
     if not db_path.is_file():
         raise SystemExit(f"no database at {db_path}: nothing ran")
@@ -42,12 +51,51 @@ def pack(work: Path, archive: Path) -> list[str]:
             continue
         members.append(str(path.relative_to(work)))
     archive.parent.mkdir(parents=True, exist_ok=True)
+    for stale in [archive, *part_paths(archive)]:  # a pack never mixes with an older one
+        stale.unlink(missing_ok=True)
     partial = archive.with_name(archive.name + ".partial")
     with tarfile.open(partial, "w:gz") as tar:
         for name in members:
             tar.add(work / name, arcname=name)
-    partial.replace(archive)
+    if partial.stat().st_size <= part_bytes:
+        partial.replace(archive)
+    else:
+        split(partial, archive, part_bytes)
     return members
+
+
+def part_paths(archive: Path) -> list[Path]:
+    """The parts written for `archive`, in order (empty when it was written whole)."""
+    return sorted(archive.parent.glob(archive.name + ".part[0-9][0-9]"))
+
+
+def split(source: Path, archive: Path, part_bytes: int) -> list[Path]:
+    """Cut `source` into `<archive>.partNN` files of at most `part_bytes` and remove it."""
+    count = -(-source.stat().st_size // part_bytes)
+    if count > 100:
+        raise SystemExit(f"{source} needs {count} parts of {part_bytes:,} B; at most 100 are named")
+    parts = []
+    with source.open("rb") as whole:
+        while chunk := whole.read(part_bytes):
+            part = archive.with_name(f"{archive.name}.part{len(parts):02d}")
+            part.write_bytes(chunk)
+            parts.append(part)
+    source.unlink()
+    return parts
+
+
+def join(archive: Path, destination: Path) -> int:
+    """Write `archive`, or its parts joined in order, to `destination`; returns its size."""
+    sources = [archive] if archive.is_file() else part_paths(archive)
+    if not sources:
+        raise SystemExit(f"neither {archive} nor its parts ({archive.name}.part00, ...) exist")
+    destination.parent.mkdir(parents=True, exist_ok=True)
+    partial = destination.with_name(destination.name + ".partial")
+    with partial.open("wb") as out:
+        for source in sources:
+            out.write(source.read_bytes())
+    partial.replace(destination)
+    return destination.stat().st_size
 
 
 def unpack(archive: Path, work: Path) -> list[str]:
@@ -67,11 +115,21 @@ def main() -> None:
     unpack_parser = sub.add_parser("unpack", help="archive -> work folder")
     unpack_parser.add_argument("archive", type=Path)
     unpack_parser.add_argument("work", type=Path)
+    join_parser = sub.add_parser("join", help="archive or its parts -> one archive")
+    join_parser.add_argument("archive", type=Path)
+    join_parser.add_argument("destination", type=Path)
     args = parser.parse_args()
     if args.command == "pack":
         members = pack(args.work, args.archive)
-        size = args.archive.stat().st_size
-        print(f"packed {len(members)} files into {args.archive} ({size:,} B)")
+        files = part_paths(args.archive) or [args.archive]
+        size = sum(f.stat().st_size for f in files)
+        print(f"packed {len(members)} files into {len(files)} file(s) {files[0]}... ({size:,} B)")
+        if size > RETURN_BYTES:
+            print(f"warning: {size:,} B is more than the device returns in all "
+                  f"({RETURN_BYTES:,} B); this slice's state will not come back")
+    elif args.command == "join":
+        size = join(args.archive, args.destination)
+        print(f"joined {args.archive} into {args.destination} ({size:,} B)")
     else:
         members = unpack(args.archive, args.work)
         print(f"unpacked {len(members)} files into {args.work}")

@@ -1,0 +1,73 @@
+"""The state packed between device commands (scripts/device_state.py) when it is larger than
+one returned file may be: written in parts, joined here, unpacked to the same files."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import sqlite3
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _load_device_state():
+    spec = importlib.util.spec_from_file_location("device_state", ROOT / "scripts/device_state.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+device_state = _load_device_state()
+
+
+def _work(tmp_path: Path) -> tuple[Path, bytes]:
+    """A work folder: a database with one running run and its 5,000-byte checkpoint."""
+    work = tmp_path / "work"
+    run = work / "checkpoints" / ("a" * 64)
+    run.mkdir(parents=True)
+    with sqlite3.connect(work / "tasrp.db") as connection:
+        connection.execute("CREATE TABLE runs (config_hash TEXT, status TEXT)")
+        connection.execute("INSERT INTO runs VALUES (?, 'running')", ("a" * 64,))
+    checkpoint = os.urandom(5000)  # random bytes: gzip cannot shrink them under one part
+    (run / "latest.msgpack").write_bytes(checkpoint)
+    return work, checkpoint
+
+
+def test_a_large_state_is_written_in_parts_that_join_and_unpack_to_the_same_files(tmp_path):
+    work, checkpoint = _work(tmp_path)
+    archive = tmp_path / "out" / "state-grid.tar.gz"
+    device_state.pack(work, archive, part_bytes=2000)
+    parts = device_state.part_paths(archive)
+    assert not archive.exists()
+    assert [p.name for p in parts][:2] == ["state-grid.tar.gz.part00", "state-grid.tar.gz.part01"]
+    assert len(parts) >= 3 and all(p.stat().st_size <= 2000 for p in parts)
+
+    joined = tmp_path / "state" / "state.tar.gz"
+    assert device_state.join(archive, joined) == sum(p.stat().st_size for p in parts)
+    device_state.unpack(joined, tmp_path / "again")
+    restored = tmp_path / "again" / "checkpoints" / ("a" * 64) / "latest.msgpack"
+    assert restored.read_bytes() == checkpoint
+
+
+def test_a_small_state_stays_one_file_and_a_new_pack_drops_the_old_parts(tmp_path):
+    work, _ = _work(tmp_path)
+    archive = tmp_path / "out" / "state-grid.tar.gz"
+    device_state.pack(work, archive, part_bytes=2000)
+    assert device_state.part_paths(archive)
+    device_state.pack(work, archive)  # default part size: one file
+    assert archive.is_file() and device_state.part_paths(archive) == []
+    copy = tmp_path / "copy.tar.gz"
+    assert device_state.join(archive, copy) == archive.stat().st_size
+
+
+def test_join_names_what_is_missing(tmp_path):
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "scripts/device_state.py"), "join",
+         str(tmp_path / "state-x.tar.gz"), str(tmp_path / "y.tar.gz")],
+        capture_output=True, text=True, check=False,
+    )
+    assert done.returncode != 0
+    assert "state-x.tar.gz.part00" in done.stderr
