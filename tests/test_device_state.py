@@ -3,24 +3,15 @@ one returned file may be: written in parts, joined here, unpacked to the same fi
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import sqlite3
 import subprocess
 import sys
 from pathlib import Path
 
+from devicestate import device_state
+
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def _load_device_state():
-    spec = importlib.util.spec_from_file_location("device_state", ROOT / "scripts/device_state.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-device_state = _load_device_state()
 
 
 def _work(tmp_path: Path) -> tuple[Path, bytes]:

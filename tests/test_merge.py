@@ -3,7 +3,6 @@ device commands (scripts/device_state.py), on the session's real smoke-grid run.
 
 from __future__ import annotations
 
-import importlib.util
 import shutil
 import sqlite3
 import subprocess
@@ -11,6 +10,7 @@ import tarfile
 from pathlib import Path
 
 import pytest
+from devicestate import device_state
 
 from tasrp.report.data import load_report_data
 
@@ -18,13 +18,6 @@ ROOT = Path(__file__).resolve().parent.parent
 TASRP = str(ROOT / ".venv" / "bin" / "tasrp")
 
 pytestmark = pytest.mark.slow
-
-
-def _load_device_state():
-    spec = importlib.util.spec_from_file_location("device_state", ROOT / "scripts/device_state.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def tasrp(*args: str, cwd: Path) -> subprocess.CompletedProcess:
@@ -114,7 +107,6 @@ def test_merge_names_a_missing_trajectory_and_writes_no_part_of_that_run(source,
 
 
 def test_device_state_round_trip_keeps_resumable_state_and_drops_final_states(source, tmp_path):
-    device_state = _load_device_state()
     (source / "tasrp.db").write_bytes((source / "results.db").read_bytes())
     unfinished = source / "checkpoints" / ("f" * 64)
     unfinished.mkdir()

@@ -8,6 +8,7 @@ that the pipeline carries real job output through; they are not meaningful resul
 from __future__ import annotations
 
 import json
+import subprocess
 from pathlib import Path
 
 import matplotlib.image
@@ -112,8 +113,6 @@ def test_a_baseline_made_from_the_smoke_database_passes_on_it(smoke_db, tmp_path
 def test_the_versioned_ci_baseline_passes_on_this_commits_smoke_run(smoke_db):
     """The CI metric gate: `tasrp check registry/baselines/ci.json` (the real entry point) on
     the smoke grid this session trained afresh; a regression past a tolerance fails here."""
-    import subprocess
-
     checked = subprocess.run(
         [str(ROOT / ".venv" / "bin" / "tasrp"), "check", str(ROOT / "registry/baselines/ci.json"),
          "--db", smoke_db],
