@@ -24,6 +24,10 @@ SEED_GROUP=${4:-1}
 NAME=$(python3 -c "import sys, yaml; print(yaml.safe_load(open(sys.argv[1]))['name'])" "$GRID")
 STATE=.device_state/$NAME/state.tar.gz
 WORK=/tmp/tasrp-work  # the same path in every command: recorded artifact paths stay valid
+# Each grid starts from its own carried state and nothing else: a second grid of the same
+# command must not pack (and device_collect merge) the first grid's runs, nor unpack an
+# older state over a newer work database.
+rm -rf "$WORK"
 mkdir -p "$WORK"
 if [ -f "$STATE" ]; then python3 scripts/device_state.py unpack "$STATE" "$WORK"; fi
 started=$(date +%s)
