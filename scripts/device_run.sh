@@ -22,8 +22,10 @@ WORKERS=${3:-1}
 # docs/platform.md "Seed groups"): the three seeds of a paper-main cell in one program.
 SEED_GROUP=${4:-1}
 NAME=$(python3 -c "import sys, yaml; print(yaml.safe_load(open(sys.argv[1]))['name'])" "$GRID")
-STATE=.device_state/$NAME/state.tar.gz
-WORK=/tmp/tasrp-work  # the same path in every command: recorded artifact paths stay valid
+# Both folders can be moved for tests (tests/test_device_run.py); on the device keep the defaults.
+STATE=${TASRP_DEVICE_STATE:-.device_state}/$NAME/state.tar.gz
+# The same path in every command: recorded artifact paths stay valid.
+WORK=${TASRP_DEVICE_WORK:-/tmp/tasrp-work}
 # Each grid starts from its own carried state and nothing else: a second grid of the same
 # command must not pack (and device_collect merge) the first grid's runs, nor unpack an
 # older state over a newer work database.
