@@ -64,10 +64,12 @@ PROVENANCE = {
 DEFAULT_PROVENANCE = ("fixturecommit0", False, "fixture-cpu x1")
 
 
-def grid_text(name: str, algorithms: str, noise: str, seeds: str, scenario: str = "mixed") -> str:
+def grid_text(
+    name: str, algorithms: str, noise: str, seeds: str, scenario: str = "mixed", num_envs: int = 16
+) -> str:
     return f"""
 name: {name}
-base: {{train: {{num_envs: 16, hidden_sizes: [32, 32]}}}}
+base: {{train: {{num_envs: {num_envs}, hidden_sizes: [32, 32]}}}}
 grid: {{algorithm: {algorithms}, scenario: [{scenario}], noise: {noise}, seed: {seeds}}}
 eval: {{rounds: {ROUNDS}, instances: {INSTANCES}}}
 budget: {{total_env_steps: 1152}}
@@ -258,17 +260,22 @@ def _trajectories(
     return written
 
 
-def add_done_run(fixture: FixtureDatabase, name: str, algorithm: str, scenario: str) -> int:
-    """Queue and finish one more clean seed-0 run trained on `scenario` (store API)."""
+def add_done_run(
+    fixture: FixtureDatabase, name: str, algorithm: str, scenario: str, num_envs: int = 16
+) -> int:
+    """Queue and finish one more clean seed-0 run trained on `scenario` (store API), in the
+    grid `name`; a `num_envs` other than the fixture's 16 makes it differ beyond its seed."""
     db = open_database(fixture.path)
     rng = np.random.default_rng(7)
     try:
-        enqueue_grid(
-            db, parse_grid(grid_text(name, f"[{algorithm}]", "[clean]", "[0]", scenario), name)
-        )
+        grid = grid_text(name, f"[{algorithm}]", "[clean]", "[0]", scenario, num_envs)
+        enqueue_grid(db, parse_grid(grid, name))
         with db.session(write=False) as session:
-            run_id = session.scalar(
-                select(Run.id).where(Run.algorithm == algorithm, Run.scenario == scenario)
+            run_id = session.scalar(  # the newest: the one just queued
+                select(Run.id)
+                .where(Run.algorithm == algorithm, Run.scenario == scenario)
+                .order_by(Run.id.desc())
+                .limit(1)
             )
         lease = _execute(db, fixture, run_id, (algorithm, "clean", 0), ALL_SCENARIOS, rng, 0.0)
         complete_run(db, lease, wall_time_s=100.0)

@@ -16,7 +16,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import typer
-from reportdb import build_fixture_database
+from reportdb import add_done_run, build_fixture_database
 from typer.testing import CliRunner
 
 from tasrp.report.cli import check_command
@@ -357,6 +357,22 @@ def test_run_smoke_refuses_a_database_argument(cli, tmp_path):
     result = _check(cli, tmp_path / "ci.json", "--run-smoke", "--db", tmp_path / "x.db")
     assert result.exit_code == 2
     assert "leave out --db" in result.output
+
+
+def test_check_refuses_to_pool_runs_of_different_configs_until_an_experiment_is_chosen(
+    cli, tmp_path
+):
+    fixture = build_fixture_database(tmp_path / "two-configs.db", tmp_path / "artifacts")
+    path = tmp_path / "ci.json"
+    assert _check(cli, path, "--db", fixture.url, "--update").exit_code == 0
+    add_done_run(fixture, "fixture-other", "tasrp", "mixed", num_envs=32)
+    refused = _check(cli, path, "--db", fixture.url)
+    assert refused.exit_code == 2
+    assert "train.num_envs: 16, 32" in refused.output
+    chosen = _check(cli, path, "--db", fixture.url, "-e", "fixture-main", "-e", "fixture-noise",
+                    "-e", "fixture-ablation")
+    assert chosen.exit_code == 0, chosen.output
+    assert "44 compared: 44 pass, 0 fail, 0 missing" in chosen.output
 
 
 def test_check_help_carries_an_example(cli):

@@ -420,6 +420,43 @@ def test_runs_of_several_training_distributions_need_a_choice(tmp_path):
     assert tasrp["n_runs"] == "2"  # the random-trained run is not pooled in
 
 
+def test_runs_that_differ_beyond_their_seed_are_not_pooled_until_an_experiment_is_chosen(
+    tmp_path,
+):
+    fixture = build_fixture_database(tmp_path / "two-configs.db", tmp_path / "artifacts")
+    other = add_done_run(fixture, "fixture-other", "tasrp", "mixed", num_envs=32)
+    out = tmp_path / "out"
+    with pytest.raises(build.ReportRequestError, match="differ beyond their seed") as refused:
+        build.build_report(fixture.url, out, tables=["main"])
+    message = str(refused.value)
+    assert "tasrp/mixed/clean" in message and "train.num_envs: 16, 32" in message
+    assert f"run {other} (fixture-other)" in message
+    assert f"run {fixture.run_id('tasrp')} (fixture-main)" in message
+    assert not out.exists()
+
+    build.build_report(fixture.url, out, tables=["main"], experiments=["fixture-main"],
+                       bootstrap_reps=0)
+    rows = parse_markdown_table((out / "table6.md").read_text())
+    tasrp = next(r for r in rows if (r["scenario"], r["metric"], r["algorithm"]) ==
+                 ("random", "success_rate", "tasrp"))
+    assert tasrp["n_runs"] == "2"  # fixture-main's seeds 0 and 1, not the 32-env run
+    assert "experiments: fixture-main;" in (out / "README.md").read_text()
+    build.build_report(fixture.url, out, tables=["main"], experiments=["fixture-other"],
+                       bootstrap_reps=0)
+    rows = parse_markdown_table((out / "table6.md").read_text())
+    tasrp = next(r for r in rows if (r["scenario"], r["metric"], r["algorithm"]) ==
+                 ("random", "success_rate", "tasrp"))
+    assert tasrp["n_runs"] == "1"
+
+
+def test_an_unknown_experiment_is_named_with_the_ones_there(fixture_db, tmp_path):
+    with pytest.raises(build.ReportRequestError, match=(
+        r"no experiment 'fixture-mian' in the database; it holds: fixture-ablation, "
+        r"fixture-main, fixture-noise, fixture-pending"
+    )):
+        build.build_report(fixture_db.url, tmp_path, tables=["main"], experiments=["fixture-mian"])
+
+
 # --------------------------------------------------------------------------- command line
 
 
@@ -461,6 +498,20 @@ def test_report_command_rejects_bad_requests_with_exit_2(cli, fixture_db, tmp_pa
     assert result.exit_code == 2
     assert message in result.output
     assert not (tmp_path / "out").exists()
+
+
+def test_report_command_chooses_grids_with_experiment(cli, tmp_path):
+    fixture = build_fixture_database(tmp_path / "two-configs.db", tmp_path / "artifacts")
+    add_done_run(fixture, "fixture-other", "tasrp", "mixed", num_envs=32)
+    args = ["report", "--table", "time", "--db", fixture.url, "--out", str(tmp_path / "out")]
+    refused = CliRunner().invoke(cli, args)
+    assert refused.exit_code == 2
+    assert "choose the grids with --experiment" in refused.output
+    chosen = CliRunner().invoke(cli, [*args, "-e", "fixture-main", "--experiment",
+                                      "fixture-noise"])
+    assert chosen.exit_code == 0, chosen.output
+    index = json.loads((tmp_path / "out" / "index.json").read_text())
+    assert index["last_build"]["experiments"] == ["fixture-main", "fixture-noise"]
 
 
 def test_report_command_on_a_missing_database_exits_2_and_creates_nothing(cli, tmp_path):

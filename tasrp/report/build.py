@@ -24,9 +24,11 @@ from tasrp.report import paper_values as pv
 from tasrp.report import tables as tb
 from tasrp.report.data import (
     ReportData,
+    RunSelectionError,
     builder_evaluations,
     load_report_data,
     pick_trajectories,
+    select_runs,
     training_scenarios,
 )
 
@@ -120,6 +122,7 @@ def build_report(
     all: bool = False,
     *,
     training_scenario: str | None = None,
+    experiments: Sequence[str] = (),
     artifact_root: str | Path | None = None,
     bootstrap_reps: int = 2000,
     dpi: int = 150,
@@ -127,11 +130,16 @@ def build_report(
     """Build the requested tables (TABLE_NAMES keys) and figures (FIGURE_NAMES keys) from
     the database at `db_url` into `out_dir`, then rewrite `out_dir/README.md`.
 
-    Returns every path written. Raises ReportRequestError for a bad request and the
+    `experiments` restricts the report to the runs of those grids (every run when empty).
+    Returns every path written. Raises ReportRequestError for a bad request (also an
+    unknown experiment, or runs of one cell whose configs differ beyond the seed) and the
     store's DatabaseMissingError / SchemaError for a database that cannot be read.
     """
     table_names, figure_names = resolve_request(tables, figures, all)
-    data = load_report_data(db_url, artifact_root)
+    try:
+        data = select_runs(load_report_data(db_url, artifact_root), experiments)
+    except RunSelectionError as err:
+        raise ReportRequestError(str(err)) from err
     scenario = resolve_training_scenario(data.runs, training_scenario)
     options = BuildOptions(scenario, bootstrap_reps, dpi)
     used = data.for_training_scenario(scenario)
@@ -152,7 +160,7 @@ def build_report(
             request, figure, used, paths, data.database, built, scenario
         )
         written += paths
-    last_build = _last_build(data, used, built, scenario)
+    last_build = _last_build(data, used, built, scenario, experiments)
     written += write_index(out, items, last_build)
     return written
 
@@ -305,13 +313,16 @@ def _unfinished_line(run: Any, database: str) -> str:
     return f"{identity}: {run.status}; {where}; {action}"
 
 
-def _last_build(data: ReportData, used: ReportData, built: str, scenario: str) -> dict[str, Any]:
+def _last_build(
+    data: ReportData, used: ReportData, built: str, scenario: str, experiments: Sequence[str]
+) -> dict[str, Any]:
     done = data.done_runs
     elsewhere = done[done["scenario"] != scenario]
     return {
         "database": data.database,
         "built": built,
         "training_scenario": scenario,
+        "experiments": list(experiments),
         "done_runs": len(used.done_runs),
         "unfinished": [
             _unfinished_line(run, data.database) for run in data.unfinished.itertuples()
@@ -378,7 +389,8 @@ def render_readme(index: dict[str, Any]) -> str:
         "Rebuild everything with `tasrp report --all --db URL`.",
         "",
         f"Last build: {last['built']} from `{last['database']}` (training layouts: "
-        f"{last['training_scenario']}; {last['done_runs']} done runs used).",
+        f"{last['training_scenario']}; experiments: "
+        f"{', '.join(last.get('experiments') or ['all'])}; {last['done_runs']} done runs used).",
         "",
         "| item | caption | files |",
         "|---|---|---|",

@@ -114,12 +114,24 @@ def report_command(
             "[default: the only one the done runs use]."
         ),
     ] = None,
+    experiment: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--experiment",
+            "-e",
+            help="Report only the runs of this grid (repeatable) [default: every run].",
+        ),
+    ] = None,
 ) -> None:
     """Rebuild tables (Markdown, LaTeX, CSV) and figures (PNG, PDF) from the database.
 
     Only finished runs count; absent cells show MISSING with the grid that fills them.
+    Runs that one cell would pool as its seeds must share their config beyond the seed;
+    where they do not, choose the grids with --experiment.
 
     Example: tasrp report --table ablation --figure success --db results.db
+
+    Example: tasrp report --all --db registry/results.db -e paper-main -e paper-ablation
     """
     with _stdout_to_stderr():
         from tasrp.report.build import ReportRequestError, build_report, resolve_request
@@ -128,7 +140,8 @@ def report_command(
         resolve_request(table or [], figure or [], all)
         with _database_errors(db):
             written = build_report(
-                db, out, table or [], figure or [], all, training_scenario=training_scenario
+                db, out, table or [], figure or [], all, training_scenario=training_scenario,
+                experiments=experiment or [],
             )
     except ReportRequestError as err:
         _fail(str(err), EXIT_BAD_INPUT)
@@ -286,6 +299,14 @@ def check_command(
     smoke_grid: Annotated[
         Path, typer.Option(help="The grid --run-smoke runs.")
     ] = SMOKE_GRID,
+    experiment: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--experiment",
+            "-e",
+            help="Compare only the runs of this grid (repeatable) [default: every run].",
+        ),
+    ] = None,
 ) -> None:
     """Compare evaluation metrics with a versioned baseline: exit 1 on any regression.
 
@@ -294,9 +315,11 @@ def check_command(
     absent from the database, or a malformed baseline, exits 2.
 
     Example: tasrp check registry/baselines/ci.json --run-smoke
+
+    Example: tasrp check registry/baselines/paper.json --db registry/results.db -e paper-main
     """
     with _stdout_to_stderr():
-        from tasrp.report.data import load_report_data  # noqa: F401 - the heavy import, once
+        from tasrp.report.data import RunSelectionError, select_runs
         from tasrp.report.gate import compare, exit_code, format_key, unbaselined_keys
 
     if run_smoke and db is not None:
@@ -312,6 +335,10 @@ def check_command(
         else:
             target = db or "tasrp.db"
         data = _read_data(target)
+    try:
+        data = select_runs(data, experiment or [])
+    except RunSelectionError as err:
+        _fail(str(err), EXIT_BAD_INPUT)
     if update:
         _update(baseline, data, str(smoke_grid) if run_smoke else None)
         return

@@ -11,7 +11,9 @@ Frames (one row per ...):
   status, git_commit, git_dirty, device_name, wall_time_s, throughput` (the store's
   `steps_per_second`), `env_steps_done, total_env_steps, num_envs` (from the config),
   `config_hash, error,
-  experiments` (names, comma-separated), `spec_paths` (their grid files);
+  experiments` (names, comma-separated), `spec_paths` (their grid files), `cell_config`
+  (the config's canonical JSON without its seed: runs pooled as the seeds of one cell must
+  share it, `check_one_config_per_cell`);
 - evaluations (run, validation scenario, round): `run_id, algorithm, scenario` (training),
   `noise, seed, eval_scenario, round, instances`, the four paper metrics, the optional
   `time_to_first_capture, captured_share, mean_return, mean_cost`. The table and figure
@@ -53,7 +55,7 @@ TRAJECTORY_FORMAT = "tasrp-trajectory-v1"  # tasrp.evaluate.TRAJECTORY_FORMAT
 RUN_FRAME_COLUMNS = (
     "run_id", "algorithm", "scenario", "noise", "seed", "status", "git_commit", "git_dirty",
     "device_name", "wall_time_s", "throughput", "env_steps_done", "total_env_steps",
-    "num_envs", "config_hash", "error", "experiments", "spec_paths",
+    "num_envs", "config_hash", "error", "experiments", "spec_paths", "cell_config",
 )
 EVALUATION_METRICS = (
     "success_rate", "obstacle_crash_rate", "boundary_crash_rate", "inter_uav_collisions",
@@ -67,6 +69,11 @@ CURVE_FRAME_COLUMNS = (
     "run_id", "algorithm", "scenario", "noise", "seed", "env_step", "metric", "value",
 )
 _RUN_IDENTITY = ("algorithm", "scenario", "noise", "seed")
+
+
+class RunSelectionError(ValueError):
+    """The runs asked for cannot be reported: an unknown experiment, or runs that a table
+    would pool as the seeds of one cell while their configs differ beyond the seed."""
 
 
 class TrajectoryFileError(ValueError):
@@ -121,7 +128,22 @@ class ReportData:
 
     def for_training_scenario(self, training_scenario: str) -> ReportData:
         """The same data restricted to runs trained on `training_scenario` (every status)."""
-        keep = set(self.runs.loc[self.runs["scenario"] == training_scenario, "run_id"])
+        return self._restricted(self.runs["scenario"] == training_scenario)
+
+    def for_experiments(self, names: Sequence[str]) -> ReportData:
+        """The same data restricted to the runs of the experiments (grids) `names`."""
+        present = sorted({n for text in self.runs["experiments"] for n in _names(text)})
+        unknown = [n for n in names if n not in present]
+        if unknown:
+            raise RunSelectionError(
+                f"no experiment {', '.join(repr(n) for n in unknown)} in the database; "
+                f"it holds: {', '.join(present) or 'none'}"
+            )
+        wanted = set(names)
+        return self._restricted(self.runs["experiments"].map(lambda t: bool(wanted & _names(t))))
+
+    def _restricted(self, mask: pd.Series) -> ReportData:
+        keep = set(self.runs.loc[mask, "run_id"])
         return replace(
             self,
             runs=self.runs[self.runs["run_id"].isin(keep)],
@@ -193,6 +215,7 @@ def read_runs(db: Database) -> pd.DataFrame:
             "error": run.error,
             "experiments": ", ".join(names.get(run.id, [])),
             "spec_paths": ", ".join(dict.fromkeys(specs.get(run.id, []))),
+            "cell_config": _without_seed(run.config_json),
         }
         for run in runs
     ]
@@ -382,6 +405,61 @@ def builder_evaluations(evaluations: pd.DataFrame) -> pd.DataFrame:
     return evaluations.rename(columns={"scenario": "train_scenario"}).rename(
         columns={"eval_scenario": "scenario"}
     )
+
+
+def _names(experiments: str) -> set[str]:
+    """The names of a runs-frame `experiments` cell (grid names hold no commas)."""
+    return {n for n in experiments.split(", ") if n}
+
+
+def _without_seed(config_json: str) -> str:
+    config = json.loads(config_json)
+    config.pop("seed", None)
+    return json.dumps(config, sort_keys=True, separators=(",", ":"))
+
+
+def _flat(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in config.items():
+        if isinstance(value, dict):
+            flat.update(_flat(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def check_one_config_per_cell(runs: pd.DataFrame) -> None:
+    """Refuse done runs that the tables would pool as the seeds of one cell (algorithm,
+    training scenario, noise) while their configs differ beyond the seed: say which
+    settings differ and in which experiments the runs are, so `--experiment` can choose."""
+    done = runs[runs["status"] == DONE]
+    problems = []
+    for (algorithm, scenario, noise), cell in done.groupby(["algorithm", "scenario", "noise"]):
+        if cell["cell_config"].nunique() < 2:
+            continue
+        configs = [_flat(json.loads(c)) for c in cell["cell_config"]]
+        keys = sorted(set().union(*configs))
+        differ = [k for k in keys if len({repr(c.get(k)) for c in configs}) > 1]
+        shown = "; ".join(
+            f"{k}: {', '.join(dict.fromkeys(repr(c.get(k)) for c in configs))}" for k in differ[:4]
+        )
+        runs_text = ", ".join(
+            f"run {r.run_id} ({r.experiments or 'no grid'})" for r in cell.itertuples()
+        )
+        problems.append(f"{algorithm}/{scenario}/{noise}: {runs_text} differ in {shown}")
+    if problems:
+        raise RunSelectionError(
+            "runs that differ beyond their seed would be pooled as one cell; choose the grids "
+            "with --experiment: " + " | ".join(problems)
+        )
+
+
+def select_runs(data: ReportData, experiments: Sequence[str] = ()) -> ReportData:
+    """`data` restricted to `experiments` (all runs when empty), refused when it would pool
+    runs of different configs (`check_one_config_per_cell`)."""
+    chosen = data.for_experiments(experiments) if experiments else data
+    check_one_config_per_cell(chosen.runs)
+    return chosen
 
 
 def training_scenarios(runs: pd.DataFrame) -> list[str]:
