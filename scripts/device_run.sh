@@ -5,12 +5,13 @@
 # into $OUT. Runs continue exactly where they stopped in the next command.
 #
 #   device run, carrying .whl and .device_state:
-#     TASRP_COMMIT=<sha> bash scripts/gpu.sh bash scripts/device_run.sh experiments/paper-main.yaml 420 [WORKERS [SEED_GROUP]]
+#     TASRP_COMMIT=<sha> bash scripts/gpu.sh bash scripts/device_run.sh experiments/paper-main.yaml 380 [WORKERS [SEED_GROUP]]
 #   then here:
 #     bash scripts/device_collect.sh <files_at>
 #
 # BUDGET leaves room, inside the 600 s command, for the wheels (~30 s), an evaluation that
-# is under way when the stop comes (it is not cut), and packing.
+# is under way when the stop comes (it is not cut; `tasrp run` is killed 150 s after the
+# stop), and packing: at most about 380.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 GRID=${1:?grid spec}
@@ -37,7 +38,7 @@ started=$(date +%s)
 # Two files per grid come back (the device returns at most 8): the state, and one log with
 # the run summary, the run list and the workers' logs.
 LOG="$OUT/log-$NAME.txt"
-timeout -s INT -k 100 "$BUDGET" python3 -m tasrp.cli run "$GRID" --db "$WORK/tasrp.db" \
+timeout -s INT -k 150 "$BUDGET" python3 -m tasrp.cli run "$GRID" --db "$WORK/tasrp.db" \
   --checkpoints "$WORK/checkpoints" --log-dir "$WORK/logs" --workers "$WORKERS" --seed-group "$SEED_GROUP" --json \
   > "$LOG"
 echo "tasrp run: exit $? after $(( $(date +%s) - started )) s" | tee -a "$LOG"

@@ -21,7 +21,7 @@ from __future__ import annotations
 import functools
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -273,6 +273,26 @@ def _rollout_program(env_params: EnvParams, policy_apply: PolicyApply) -> Callab
     Cached per (dynamics, policy function) so that a worker process compiles it once for
     all runs and scenarios that share them.
     """
+    return jax.jit(_rollout(env_params, policy_apply))
+
+
+@functools.lru_cache(maxsize=4)
+def _group_rollout_program(
+    env_params: EnvParams, policy_apply: PolicyApply
+) -> Callable[..., Any]:
+    """`_rollout_program` of a seed group: `(policy_params stacked [S, ...], states [B]) ->
+    (EpisodeStats [S, B], trajectories [S, ...])`, every member on the same episodes.
+
+    One program for the group's S policies: each step's kernels cover S x B envs, which on
+    a GPU costs little more than B (docs/BENCHMARKS.md). A member's episodes are those of
+    its own `_rollout_program`; the while loop runs until every member's have ended, and
+    `accumulate` leaves ended episodes unchanged.
+    """
+    return jax.jit(jax.vmap(_rollout(env_params, policy_apply), in_axes=(0, None)))
+
+
+def _rollout(env_params: EnvParams, policy_apply: PolicyApply) -> Callable[..., Any]:
+    """The rollout `_rollout_program` jits: `(policy_params, states [B])`."""
     from tasrp.env import PursuitEnv
 
     env = PursuitEnv(env_params)
@@ -306,7 +326,7 @@ def _rollout_program(env_params: EnvParams, policy_apply: PolicyApply) -> Callab
         _, _, stats, uav, target = jax.lax.while_loop(running, step, carry)
         return stats, {"uav_pos": uav, "target_pos": target}
 
-    return jax.jit(rollout)
+    return rollout
 
 
 class ScenarioEvaluator:
@@ -319,7 +339,9 @@ class ScenarioEvaluator:
 
     def __init__(self, config: RunConfig, policy_apply: PolicyApply) -> None:
         self.config = config
-        self._rollout = _rollout_program(_dynamics_params(config.env), policy_apply)
+        self._dynamics = _dynamics_params(config.env)
+        self._policy_apply = policy_apply
+        self._rollout = _rollout_program(self._dynamics, policy_apply)
 
     def initial_states(self, scenario: str) -> Any:
         """Brax states `[rounds * instances]` (round-major) that start a scenario's episodes."""
@@ -332,16 +354,41 @@ class ScenarioEvaluator:
     ) -> tuple[EpisodeStats, dict[str, np.ndarray], Any]:
         """Run a scenario's episodes: (EpisodeStats `[rounds, instances]` as numpy, the
         uncut path of round 0 instance 0, the initial states `[rounds * instances]`)."""
-        evaluation = self.config.eval
         initial = self.initial_states(scenario)
         stats, path = jax.device_get(self._rollout(policy_params, initial))
-        shape = (evaluation.rounds, evaluation.instances)
-        return EpisodeStats(*(np.asarray(leaf).reshape(shape) for leaf in stats)), path, initial
+        return self._by_round(stats), path, initial
+
+    def group_episodes(
+        self, scenario: str, stacked_params: Any, members: int
+    ) -> tuple[list[tuple[EpisodeStats, dict[str, np.ndarray]]], Any]:
+        """`episodes` of a seed group's `members` policies (params stacked `[S, ...]`) in one
+        program: ([(EpisodeStats `[rounds, instances]`, path)] per member, initial states)."""
+        initial = self.initial_states(scenario)
+        program = _group_rollout_program(self._dynamics, self._policy_apply)
+        stats, path = jax.device_get(program(stacked_params, initial))
+        per_member = [
+            (
+                self._by_round(EpisodeStats(*(leaf[m] for leaf in stats))),
+                {key: value[m] for key, value in path.items()},
+            )
+            for m in range(members)
+        ]
+        return per_member, initial
+
+    def _by_round(self, stats: EpisodeStats) -> EpisodeStats:
+        """Leaves `[rounds * instances]` (round-major) as numpy `[rounds, instances]`."""
+        shape = (self.config.eval.rounds, self.config.eval.instances)
+        return EpisodeStats(*(np.asarray(leaf).reshape(shape) for leaf in stats))
 
     def scenario(self, scenario: str, policy_params: Any) -> tuple[list[EvaluationRow], Trajectory]:
         """Evaluate one scenario: its `rounds` rows and the trajectory of round 0, instance 0."""
+        return self.scenario_result(scenario, *self.episodes(scenario, policy_params))
+
+    def scenario_result(
+        self, scenario: str, stats: EpisodeStats, path: dict[str, np.ndarray], initial: Any
+    ) -> tuple[list[EvaluationRow], Trajectory]:
+        """A scenario's rows and trajectory from its episodes (`episodes`' three values)."""
         evaluation = self.config.eval
-        stats, path, initial = self.episodes(scenario, policy_params)
         dt = self.config.env.action_dt
         rows = [
             EvaluationRow(
@@ -402,6 +449,27 @@ def evaluate_policy(
         rows.extend(scenario_rows)
         trajectories[scenario] = trajectory
     return EvaluationResult(rows, trajectories)
+
+
+def evaluate_policies(
+    config: RunConfig, policy_params: Sequence[Any], policy_apply: PolicyApply
+) -> list[EvaluationResult]:
+    """`evaluate_policy` of a seed group's policies (one per member, all of `config`'s
+    program and evaluation protocol) as one vmapped program per scenario; a group of one
+    is `evaluate_policy` itself. Member m's result is that of `evaluate_policy` on its
+    policy, up to the order in which batched matmuls sum."""
+    if len(policy_params) == 1:
+        return [evaluate_policy(config, policy_params[0], policy_apply)]
+    stacked = jax.tree.map(lambda *leaves: jnp.stack(leaves), *policy_params)
+    evaluator = ScenarioEvaluator(config, policy_apply)
+    results = [EvaluationResult([], {}) for _ in policy_params]
+    for scenario in config.eval.scenarios:
+        per_member, initial = evaluator.group_episodes(scenario, stacked, len(policy_params))
+        for result, (stats, path) in zip(results, per_member, strict=True):
+            rows, trajectory = evaluator.scenario_result(scenario, stats, path, initial)
+            result.rows.extend(rows)
+            result.trajectories[scenario] = trajectory
+    return results
 
 
 def evaluate_checkpoint(

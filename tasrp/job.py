@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from tasrp.config import RunConfig, program_config
-from tasrp.evaluate import evaluate_policy, save_trajectory
+from tasrp.config import EvalConfig, RunConfig, program_config
+from tasrp.evaluate import EvaluationResult, evaluate_policies, save_trajectory
 from tasrp.jobs import JobContext, JobStopped, LeaseLost
 from tasrp.train import (
     Trainer,
@@ -284,16 +284,39 @@ def train_to_completion(config: RunConfig, ctx: JobContext) -> TrainState:
     return result
 
 
-def finish_run(config: RunConfig, ctx: JobContext, state: TrainState) -> None:
-    """Evaluate a trained run and record it via ctx: the final checkpoint and one trajectory
-    per scenario as artifacts, then every (scenario, round) of `config.eval`.
+def finish_runs(
+    configs: Sequence[RunConfig], contexts: Sequence[JobContext], states: Sequence[TrainState]
+) -> list[BaseException | None]:
+    """Evaluate trained members of one program and one evaluation protocol together
+    (`tasrp.evaluate.evaluate_policies`, one vmapped program per scenario) and record each
+    via its ctx: the final checkpoint and one trajectory per scenario as artifacts, then
+    every (scenario, round) of its `config.eval`.
 
-    Raises JobStopped first if `ctx.should_stop()` (training is complete and saved).
+    Returns per member None (recorded) or the exception that ended it: JobStopped for all
+    if any `ctx.should_stop()` before the evaluation (training is complete and saved), an
+    evaluation error for all, a recording error for that member alone.
     """
-    if ctx.should_stop():
-        raise JobStopped("stopped before the evaluation (training complete and saved)")
-    trainer = _cached_trainer(program_config(config)).trainer
-    result = evaluate_policy(config, trainer.policy_params(state), trainer.policy_apply)
+    if any(ctx.should_stop() for ctx in contexts):
+        stopped = JobStopped("stopped before the evaluation (training complete and saved)")
+        return [stopped for _ in contexts]
+    trainer = _cached_trainer(program_config(configs[0])).trainer
+    try:
+        results = evaluate_policies(
+            configs[0], [trainer.policy_params(s) for s in states], trainer.policy_apply
+        )
+    except Exception as err:
+        return [err for _ in contexts]
+    outcomes: list[BaseException | None] = []
+    for ctx, result in zip(contexts, results, strict=True):
+        try:
+            _record_evaluation(ctx, result)
+            outcomes.append(None)
+        except Exception as err:
+            outcomes.append(err)
+    return outcomes
+
+
+def _record_evaluation(ctx: JobContext, result: EvaluationResult) -> None:
     ctx.write_artifact("checkpoint", checkpoint_path(ctx.checkpoint_dir))
     for scenario, trajectory in result.trajectories.items():
         written = save_trajectory(trajectory_path(ctx.checkpoint_dir, scenario), trajectory)
@@ -308,15 +331,17 @@ def execute_group(
     on_outcome: OnOutcome | None = None,
 ) -> list[BaseException | None]:
     """Train a seed group together (`train_group_to_completion`), then evaluate and record
-    each member that finished training (`finish_run`), one after the other.
+    the members that finished training together (`finish_runs`, one program per
+    evaluation protocol among them).
 
     Returns per member None when the run is complete, else the exception that ended it:
     JobStopped (give it back untouched: its checkpoint is saved), TrainingDivergedError or
     LeaseLost for the member concerned (the others then get JobStopped), an evaluation
-    error for that member alone, and any other training error for every member still in
-    training. `on_outcome(index, outcome)` is called once per member as soon as its
-    outcome is final: members left out of the training before it starts, each evaluated
-    member right after its evaluation, the rest when training ends.
+    error for the members evaluated with it, and any other training error for every member
+    still in training. `on_outcome(index, outcome)` is called once per member as soon as
+    its outcome is final: members left out of the training before it starts, the members
+    that did not finish training when training ends, each evaluated member after its
+    protocol's evaluation.
     """
     reported: dict[int, BaseException | None] = {}
 
@@ -332,18 +357,21 @@ def execute_group(
             if index not in reported:
                 report(index, err)
         return [reported[index] for index in range(len(configs))]
-    for index, (config, ctx, result) in enumerate(zip(configs, contexts, trained, strict=True)):
+    protocols: dict[EvalConfig, list[int]] = {}
+    for index, result in enumerate(trained):
         if index in reported:
             continue
-        outcome: BaseException | None = None
         if isinstance(result, BaseException):
-            outcome = result
+            report(index, result)
         else:
-            try:
-                finish_run(config, ctx, result)
-            except Exception as err:
-                outcome = err
-        report(index, outcome)
+            protocols.setdefault(configs[index].eval, []).append(index)
+    for members in protocols.values():
+        outcomes = finish_runs(
+            [configs[i] for i in members], [contexts[i] for i in members],
+            [trained[i] for i in members],
+        )
+        for index, outcome in zip(members, outcomes, strict=True):
+            report(index, outcome)
     return [reported[index] for index in range(len(configs))]
 
 

@@ -22,6 +22,7 @@ from tasrp.evaluate import (
     ScenarioEvaluator,
     StepOutcome,
     episode_stats,
+    evaluate_policies,
     evaluate_policy,
     load_trajectory,
     round_keys,
@@ -237,6 +238,21 @@ def test_same_policy_and_seed_give_identical_metrics_and_another_seed_does_not(
     other = ScenarioEvaluator(reseeded, policy[1])
     moved = np.asarray(other.initial_states("gate").info["obstacles"])
     assert not np.allclose(moved, np.asarray(evaluated[3].info["obstacles"]))
+
+
+def test_a_seed_group_is_evaluated_in_one_program_as_each_member_alone(policy, evaluated):
+    params, apply = policy
+    learner = build_algorithm(CONFIG).init(jax.random.PRNGKey(2), 55, 57 + 2)
+    other = PolicyParams(learner.actor_params, init_normalizers(55, 57).obs)
+    group = evaluate_policies(CONFIG, [params, other], apply)
+    alone = [evaluated[-1], evaluate_policy(CONFIG, other, apply)]
+    assert alone[0].rows != alone[1].rows  # two policies that fly differently
+    for together, by_itself in zip(group, alone, strict=True):
+        assert together.rows == by_itself.rows
+        for key in ("uav_pos", "target_pos"):
+            np.testing.assert_allclose(getattr(together.trajectories["gate"], key),
+                                       getattr(by_itself.trajectories["gate"], key),
+                                       rtol=1e-5, atol=1e-6)
 
 
 def test_trajectory_file_round_trip_without_pickle(evaluated, tmp_path):
