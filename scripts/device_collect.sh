@@ -19,4 +19,12 @@ for first in "$FILES"/state-*.tar.gz "$FILES"/state-*.tar.gz.part00; do
   "$TASRP" db merge "$work/tasrp.db" --into registry/results.db \
     --source-checkpoints "$work/checkpoints" --artifacts registry/artifacts
   rm -rf "$work"
+  # The next slice carries this state beside the wheels and the tracked tree, 64 MiB in all.
+  carried=$(du -cb .whl ".device_state/$name" | tail -n 1 | cut -f1)
+  tracked=$(git ls-files -z | du -cb --files0-from=- | tail -n 1 | cut -f1)
+  carry=$(( carried + tracked ))
+  echo "next slice of $name carries about $(( carry / 2**20 )) MiB (.whl, .device_state/$name, tracked files) of 64 MiB"
+  if (( carry > 64 * 2**20 )); then
+    echo "warning: that is over the device's 64 MiB carry limit: run fewer groups in flight" >&2
+  fi
 done
