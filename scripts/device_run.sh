@@ -5,7 +5,7 @@
 # into $OUT. Runs continue exactly where they stopped in the next command.
 #
 #   device run, carrying .whl and .device_state:
-#     TASRP_COMMIT=<sha> bash scripts/gpu.sh bash scripts/device_run.sh experiments/paper-main.yaml 380 [WORKERS [SEED_GROUP]]
+#     TASRP_COMMIT=<sha> bash scripts/gpu.sh bash scripts/device_run.sh experiments/paper-main.yaml 380 [WORKERS [SEED_GROUP [STATE]]]
 #   then here:
 #     bash scripts/device_collect.sh <files_at>
 #
@@ -23,26 +23,34 @@ WORKERS=${3:-1}
 # docs/platform.md "Seed groups"): the three seeds of a paper-main cell in one program.
 SEED_GROUP=${4:-1}
 NAME=$(python3 -c "import sys, yaml; print(yaml.safe_load(open(sys.argv[1]))['name'])" "$GRID")
+# The state the grid resumes from and packs into (default: the grid's name). Grids that
+# share runs (paper-noise and paper-ablation hold paper-main's clean runs, by config hash)
+# share one state, so a run is trained once for all of them: `... 380 1 3 paper`.
+STATE_NAME=${5:-$NAME}
 # Both folders can be moved for tests (tests/test_device_run.py); on the device keep the defaults.
-STATE=${TASRP_DEVICE_STATE:-.device_state}/$NAME/state.tar.gz
+STATE=${TASRP_DEVICE_STATE:-.device_state}/$STATE_NAME/state.tar.gz
 # The same path in every command: recorded artifact paths stay valid.
 WORK=${TASRP_DEVICE_WORK:-/tmp/tasrp-work}
-# Each grid starts from its own carried state and nothing else: a second grid of the same
-# command must not pack (and device_collect merge) the first grid's runs, nor unpack an
-# older state over a newer work database.
-rm -rf "$WORK"
-mkdir -p "$WORK"
-if [ -f "$STATE" ]; then python3 scripts/device_state.py unpack "$STATE" "$WORK"; fi
+# The work folder holds one state: it is kept when it already holds this one (an earlier
+# grid of the same state in this command, whose database is newer than the carried state),
+# else emptied and filled from the carried state alone, so that runs of another state are
+# never packed (and merged) with this one nor an older state unpacked over a newer database.
+if [ "$(cat "$WORK/state-name" 2>/dev/null)" != "$STATE_NAME" ]; then
+  rm -rf "$WORK"
+  mkdir -p "$WORK"
+  if [ -f "$STATE" ]; then python3 scripts/device_state.py unpack "$STATE" "$WORK"; fi
+  echo "$STATE_NAME" > "$WORK/state-name"
+fi
 started=$(date +%s)
 # SIGINT makes `tasrp run` send SIGTERM to its workers and wait for their checkpoints.
 # Two files per grid come back (the device returns at most 8): the state, and one log with
 # the run summary, the run list and the workers' logs.
 LOG="$OUT/log-$NAME.txt"
 timeout -s INT -k 150 "$BUDGET" python3 -m tasrp.cli run "$GRID" --db "$WORK/tasrp.db" \
-  --checkpoints "$WORK/checkpoints" --log-dir "$WORK/logs" --workers "$WORKERS" --seed-group "$SEED_GROUP" --json \
+  --checkpoints "$WORK/checkpoints" --log-dir "$WORK/logs/$NAME" --workers "$WORKERS" --seed-group "$SEED_GROUP" --json \
   > "$LOG"
 echo "tasrp run: exit $? after $(( $(date +%s) - started )) s" | tee -a "$LOG"
 python3 -m tasrp.cli runs list --db "$WORK/tasrp.db" --experiment "$NAME" --json >> "$LOG"
-python3 scripts/device_state.py pack "$WORK" "$OUT/state-$NAME.tar.gz"
-cat "$WORK"/logs/*.log >> "$LOG" 2>/dev/null
+python3 scripts/device_state.py pack "$WORK" "$OUT/state-$STATE_NAME.tar.gz"
+cat "$WORK/logs/$NAME"/*.log >> "$LOG" 2>/dev/null
 tail -n 20 "$LOG"

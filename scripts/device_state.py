@@ -1,10 +1,10 @@
 """A grid's state between device commands (issue 7): the results database and the
 checkpoints of unfinished runs, packed into one file under $OUT and carried into the next.
 
-    python scripts/device_state.py unpack .device_state/paper-main/state.tar.gz /tmp/tasrp-work
-    python scripts/device_state.py pack /tmp/tasrp-work $OUT/state-paper-main.tar.gz
-    python scripts/device_state.py join <files_at>/state-paper-main.tar.gz \
-        .device_state/paper-main/state.tar.gz
+    python scripts/device_state.py unpack .device_state/paper/state.tar.gz /tmp/tasrp-work
+    python scripts/device_state.py pack /tmp/tasrp-work $OUT/state-paper.tar.gz
+    python scripts/device_state.py join <files_at>/state-paper.tar.gz \
+        .device_state/paper/state.tar.gz
 
 The work folder has the same path in every command, so the artifact paths the workers
 recorded stay valid. Packing keeps the database (with its WAL folded in), every file of

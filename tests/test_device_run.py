@@ -1,5 +1,7 @@
 """One slice of a grid on the device (scripts/device_run.sh), run here on a grid whose runs
-the carried state already finished, so `tasrp run` finds nothing to train."""
+the carried state already finished, so `tasrp run` finds nothing to train: the work folder
+is filled from the grid's own state, unless it already holds that state (an earlier grid
+of the same state in the same command)."""
 
 from __future__ import annotations
 
@@ -16,22 +18,27 @@ ROOT = Path(__file__).resolve().parent.parent
 OTHER = "b" * 64  # a run of another grid, left in the work folder by an earlier slice
 
 
-def test_a_slice_packs_its_own_state_and_nothing_an_earlier_grid_left(smoke_run, tmp_path):
-    carried = tmp_path / "carried"
-    carried.mkdir()
-    with sqlite3.connect(smoke_run.db) as source, sqlite3.connect(carried / "tasrp.db") as copy:
+def _finished_smoke_state(smoke_run, folder: Path) -> set[str]:
+    """The session's smoke database as a carried state at `folder`; returns its done runs."""
+    folder.mkdir(parents=True)
+    with sqlite3.connect(smoke_run.db) as source, sqlite3.connect(folder / "tasrp.db") as copy:
         source.backup(copy)
         done = {h for (h,) in copy.execute("SELECT config_hash FROM runs WHERE status = 'done'")}
     assert len(done) == 2
-    device_state.pack(carried, tmp_path / "state" / "smoke" / "state.tar.gz")
+    return done
 
-    work = tmp_path / "work"
+
+def _leave_another_run(work: Path, marker: str | None) -> None:
+    """An unfinished run's checkpoint in the work folder, as an earlier grid leaves it."""
     (work / "checkpoints" / OTHER).mkdir(parents=True)
-    (work / "checkpoints" / OTHER / "latest.msgpack").write_bytes(b"older grid")
-    with sqlite3.connect(work / "tasrp.db") as stale:
-        stale.execute("CREATE TABLE runs (config_hash TEXT, status TEXT)")
-        stale.execute("INSERT INTO runs VALUES (?, 'queued')", (OTHER,))
+    (work / "checkpoints" / OTHER / "latest.msgpack").write_bytes(b"earlier grid")
+    if marker is not None:
+        (work / "state-name").write_text(f"{marker}\n")
 
+
+def _slice(tmp_path: Path, work: Path, *state_name: str) -> tuple[list[str], dict[str, str], str]:
+    """Run device_run.sh on the smoke grid; (packed member names, runs in the packed
+    database by hash -> status, the log)."""
     out = tmp_path / "out"
     out.mkdir()
     env = {
@@ -41,17 +48,39 @@ def test_a_slice_packs_its_own_state_and_nothing_an_earlier_grid_left(smoke_run,
     }
     env.pop("TASRP_DB", None)
     completed = subprocess.run(
-        ["bash", str(ROOT / "scripts" / "device_run.sh"), "experiments/smoke.yaml", "120"],
+        ["bash", str(ROOT / "scripts" / "device_run.sh"), "experiments/smoke.yaml", "120", "1",
+         "1", *state_name],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
     )
     assert completed.returncode == 0, completed.stderr
-
-    with tarfile.open(out / "state-smoke.tar.gz") as tar:
+    [archive] = out.glob("state-*.tar.gz")
+    with tarfile.open(archive) as tar:
         names = tar.getnames()
         tar.extract("tasrp.db", tmp_path / "returned", filter="data")
-    assert not any(OTHER in name for name in names)
     with sqlite3.connect(tmp_path / "returned" / "tasrp.db") as returned:
         rows = dict(returned.execute("SELECT config_hash, status FROM runs"))
+    return [archive.name, *names], rows, (out / "log-smoke.txt").read_text()
+
+
+def test_a_slice_packs_its_own_state_and_nothing_an_earlier_grid_left(smoke_run, tmp_path):
+    state = tmp_path / "state" / "smoke"
+    done = _finished_smoke_state(smoke_run, tmp_path / "carried")
+    device_state.pack(tmp_path / "carried", state / "state.tar.gz")
+    work = tmp_path / "work"
+    _leave_another_run(work, marker="calibration-mappo")
+    names, rows, log = _slice(tmp_path, work)
+    assert names[0] == "state-smoke.tar.gz"
+    assert not any(OTHER in name for name in names)
     assert rows == {h: "done" for h in done}
-    log = (out / "log-smoke.txt").read_text()
+    assert "tasrp run: exit 0" in log
+
+
+def test_a_grid_of_the_state_already_in_the_work_folder_continues_it(smoke_run, tmp_path):
+    work = tmp_path / "work"
+    done = _finished_smoke_state(smoke_run, work)  # an earlier grid of state "paper" left it
+    _leave_another_run(work, marker="paper")
+    names, rows, log = _slice(tmp_path, work, "paper")
+    assert names[0] == "state-paper.tar.gz"
+    assert f"checkpoints/{OTHER}/latest.msgpack" in names  # kept, though none was carried
+    assert rows == {h: "done" for h in done}
     assert "tasrp run: exit 0" in log
