@@ -284,9 +284,10 @@ def _group_rollout_program(
     (EpisodeStats [S, B], trajectories [S, ...])`, every member on the same episodes.
 
     One program for the group's S policies: each step's kernels cover S x B envs, which on
-    a GPU costs little more than B (docs/BENCHMARKS.md). A member's episodes are those of
-    its own `_rollout_program`; the while loop runs until every member's have ended, and
-    `accumulate` leaves ended episodes unchanged.
+    a latency-bound GPU costs less than S steps of B (measured for training, not yet for
+    evaluation: docs/BENCHMARKS.md `train_throughput_tasrp_3seeds_gpu`). A member's
+    episodes are those of its own `_rollout_program`; the while loop runs until every
+    member's have ended, and `accumulate` leaves ended episodes unchanged.
     """
     return jax.jit(jax.vmap(_rollout(env_params, policy_apply), in_axes=(0, None)))
 

@@ -195,6 +195,7 @@ def read_runs(db: Database) -> pd.DataFrame:
     for run_id, name, spec_path in members:
         names.setdefault(run_id, []).append(name)
         specs.setdefault(run_id, []).append(spec_path)
+    configs = {run.id: json.loads(run.config_json) for run in runs}
     rows = [
         {
             "run_id": run.id,
@@ -210,12 +211,12 @@ def read_runs(db: Database) -> pd.DataFrame:
             "throughput": np.nan if run.steps_per_second is None else run.steps_per_second,
             "env_steps_done": int(run.env_steps_done),
             "total_env_steps": int(run.total_env_steps),
-            "num_envs": json.loads(run.config_json).get("train", {}).get("num_envs"),
+            "num_envs": configs[run.id].get("train", {}).get("num_envs"),
             "config_hash": run.config_hash,
             "error": run.error,
             "experiments": ", ".join(names.get(run.id, [])),
             "spec_paths": ", ".join(dict.fromkeys(specs.get(run.id, []))),
-            "cell_config": _without_seed(run.config_json),
+            "cell_config": _without_seed(configs[run.id]),
         }
         for run in runs
     ]
@@ -412,10 +413,9 @@ def _names(experiments: str) -> set[str]:
     return {n for n in experiments.split(", ") if n}
 
 
-def _without_seed(config_json: str) -> str:
-    config = json.loads(config_json)
-    config.pop("seed", None)
-    return json.dumps(config, sort_keys=True, separators=(",", ":"))
+def _without_seed(config: dict[str, Any]) -> str:
+    rest = {key: value for key, value in config.items() if key != "seed"}
+    return json.dumps(rest, sort_keys=True, separators=(",", ":"))
 
 
 def _flat(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
