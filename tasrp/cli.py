@@ -322,6 +322,15 @@ def worker(
     checkpoints: CheckpointsOption = Path("checkpoints"),
     lease_seconds: LeaseOption = 60.0,
     seed_group: Annotated[int, typer.Option(min=1, help=SEED_GROUP_HELP)] = 1,
+    device_workers: Annotated[
+        int,
+        typer.Option(
+            min=1,
+            help="Workers sharing this one's device (its GPU, or the CPU without one): a run's "
+            "device time is its wall time over this times its seed group's size (Table 8). "
+            "`tasrp run` sets it for the workers it starts.",
+        ),
+    ] = 1,
     as_json: JsonOption = False,
 ) -> None:
     """Claim and execute queued runs until none is left (join from any shell or host).
@@ -357,6 +366,7 @@ def worker(
         wait=wait,
         poll_seconds=poll_seconds,
         seed_group=seed_group,
+        device_workers=device_workers,
     )
     stop = threading.Event()
     install_stop_signals(stop)

@@ -61,6 +61,14 @@ def worker_environments(count: int, gpus: list[str], base: dict[str, str]) -> li
     return environments
 
 
+def workers_per_device(count: int, gpus: list[str]) -> list[int]:
+    """For each of `count` local workers (pinned as `worker_environments` pins them), how many
+    workers share its device: those pinned to its GPU, or all of them on the CPU."""
+    if not gpus:
+        return [count] * count
+    return [len(range(index % len(gpus), count, len(gpus))) for index in range(count)]
+
+
 @dataclass
 class LocalWorker:
     """A worker subprocess and its log file."""
@@ -97,6 +105,7 @@ def start_local_workers(
     log_dir.mkdir(parents=True, exist_ok=True)
     base = {**os.environ, "TASRP_DB": db_url}
     workers = []
+    sharing = workers_per_device(count, gpus)
     for index, env in enumerate(worker_environments(count, gpus, base)):
         worker_id = f"{os.uname().nodename}-{os.getpid()}-w{index}"
         log_path = log_dir / f"{worker_id}.log"
@@ -108,6 +117,7 @@ def start_local_workers(
             "--checkpoints", str(checkpoints),
             "--lease-seconds", str(lease_seconds),
             "--seed-group", str(seed_group),
+            "--device-workers", str(sharing[index]),
         ]
         process = subprocess.Popen(
             command, env=env, stdout=log_file, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL

@@ -20,8 +20,8 @@ TABLES = ("runs", "evaluations", "curves")
 RUN_COLUMNS = (
     "id", "config_hash", "algorithm", "scenario", "noise", "seed", "status", "attempts",
     "max_attempts", "worker_id", "total_env_steps", "env_steps_done", "steps_per_second",
-    "wall_time_s", "git_commit", "git_dirty", "python_version", "device_kind", "device_name",
-    "created_at", "started_at", "finished_at", "error",
+    "wall_time_s", "device_time_s", "git_commit", "git_dirty", "python_version", "device_kind",
+    "device_name", "created_at", "started_at", "finished_at", "error",
 )
 EVALUATION_COLUMNS = (
     "scenario", "round", "instances", "success_rate", "obstacle_crash_rate",

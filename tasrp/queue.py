@@ -11,7 +11,7 @@ LOCKED` on PostgreSQL (concurrent claimers skip each other's rows).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from sqlalchemy import ColumnElement, delete, func, insert, select, update
 from sqlalchemy.exc import IntegrityError
@@ -312,8 +312,21 @@ def report_progress(
     )
 
 
-def complete_run(db: Database, lease: Lease, wall_time_s: float) -> None:
-    """Mark the run done (its results are complete); raises LeaseLost."""
+def _time_spent(wall_time_s: float, sharing: int) -> dict[str, Any]:
+    """The attempt's additions to the run's wall time and device time (the wall time over
+    the `sharing` runs that had the device: seed-group members x workers on the device).
+    A device time already unknown (NULL) stays unknown."""
+    if sharing < 1:
+        raise ValueError(f"runs sharing the device must be >= 1, got {sharing}")
+    return {
+        "wall_time_s": Run.wall_time_s + wall_time_s,
+        "device_time_s": Run.device_time_s + wall_time_s / sharing,
+    }
+
+
+def complete_run(db: Database, lease: Lease, wall_time_s: float, sharing: int = 1) -> None:
+    """Mark the run done (its results are complete); raises LeaseLost. `sharing`: the runs
+    that shared the device during the attempt (see `_time_spent`)."""
     _update_owned(
         db,
         lease,
@@ -321,12 +334,18 @@ def complete_run(db: Database, lease: Lease, wall_time_s: float) -> None:
         finished_at=db_epoch(),
         lease_expires_at=None,
         error=None,
-        wall_time_s=Run.wall_time_s + wall_time_s,
+        **_time_spent(wall_time_s, sharing),
     )
 
 
 def fail_run(
-    db: Database, lease: Lease, error: str, wall_time_s: float, *, permanent: bool = False
+    db: Database,
+    lease: Lease,
+    error: str,
+    wall_time_s: float,
+    *,
+    permanent: bool = False,
+    sharing: int = 1,
 ) -> str:
     """Record a failed attempt: queued again while attempts remain, else failed.
 
@@ -344,13 +363,13 @@ def fail_run(
                 error=f"attempt {lease.attempt}: {db.redact(error)}"[-ERROR_TEXT_LIMIT:],
                 lease_expires_at=None,
                 finished_at=db_epoch() if status == "failed" else None,
-                wall_time_s=Run.wall_time_s + wall_time_s,
+                **_time_spent(wall_time_s, sharing),
             )
         )
     return status
 
 
-def release_run(db: Database, lease: Lease, wall_time_s: float) -> None:
+def release_run(db: Database, lease: Lease, wall_time_s: float, sharing: int = 1) -> None:
     """Give a run back untouched (the worker was asked to stop): the attempt is not counted."""
     _update_owned(
         db,
@@ -358,7 +377,7 @@ def release_run(db: Database, lease: Lease, wall_time_s: float) -> None:
         status="queued",
         attempts=Run.attempts - 1,
         lease_expires_at=None,
-        wall_time_s=Run.wall_time_s + wall_time_s,
+        **_time_spent(wall_time_s, sharing),
     )
 
 

@@ -184,6 +184,9 @@ class WorkerOptions:
     # Runs trained together as one vmapped program: a claimed run and up to seed_group - 1
     # queued runs differing from it only in seed. 1: one run at a time. Not with run_id.
     seed_group: int = 1
+    # Workers sharing this worker's device (set by `tasrp run`): with the group's size, what
+    # a run's wall time is divided by for its device time (tasrp.queue.complete_run).
+    device_workers: int = 1
 
 
 @dataclass
@@ -266,7 +269,8 @@ def execute_claimed_group(
     its outcome is recorded by `_record_outcome` like a single run's, as soon as
     `execute_group` reports it through `on_outcome` (a partner given back before training,
     a member evaluated while others still are), else when it returns. The wall time of each
-    is the group's (from `started`, default now).
+    is the group's (from `started`, default now); its device time that over the members
+    times `options.device_workers`.
     """
     started = time.monotonic() if started is None else started
     outcomes: dict[int, str] = {}
@@ -278,7 +282,8 @@ def execute_claimed_group(
             index, lease, config, _, keeper = live[position]
             if index not in outcomes:
                 keeper.__exit__()  # the outcome ends the lease: stop renewing it first
-                outcomes[index] = _record_outcome(db, lease, config, error, started)
+                sharing = len(live) * options.device_workers
+                outcomes[index] = _record_outcome(db, lease, config, error, started, sharing)
 
         def record_now(position: int, error: BaseException | None) -> None:
             try:
@@ -325,28 +330,34 @@ def _execute(
 
 
 def _record_outcome(
-    db: Database, lease: Lease, config: RunConfig, error: BaseException | None, started: float
+    db: Database,
+    lease: Lease,
+    config: RunConfig,
+    error: BaseException | None,
+    started: float,
+    sharing: int,
 ) -> str:
     """Record how the attempt ended (`error`: None when the job returned): released
     (JobStopped), lost (LeaseLost), retried or failed (any other error, or evaluation rounds
-    missing after a return; the traceback or the rounds stored), else done."""
+    missing after a return; the traceback or the rounds stored), else done. `sharing`: the
+    runs that had the device during the attempt (tasrp.queue's device time)."""
     try:
         if isinstance(error, JobStopped):
-            release_run(db, lease, time.monotonic() - started)
+            release_run(db, lease, time.monotonic() - started, sharing)
             return "released"
         if isinstance(error, LeaseLost):
             return "lost"
         if error is not None:
             message = "".join(traceback.format_exception(error))
-            status = fail_run(db, lease, message, time.monotonic() - started)
+            status = fail_run(db, lease, message, time.monotonic() - started, sharing=sharing)
             return "failed" if status == "failed" else "retried"
         missing = missing_evaluations(db, lease.run_id, config)
         if missing:
             shown = ", ".join(missing[:5]) + (" ..." if len(missing) > 5 else "")
             message = f"the job returned without {len(missing)} evaluation round(s): {shown}"
-            status = fail_run(db, lease, message, time.monotonic() - started)
+            status = fail_run(db, lease, message, time.monotonic() - started, sharing=sharing)
             return "failed" if status == "failed" else "retried"
-        complete_run(db, lease, time.monotonic() - started)
+        complete_run(db, lease, time.monotonic() - started, sharing)
         return "done"
     except LeaseLost:
         return "lost"
@@ -437,6 +448,8 @@ def run_worker(
     """
     if options.seed_group < 1:
         raise ValueError(f"seed_group must be >= 1, got {options.seed_group}")
+    if options.device_workers < 1:
+        raise ValueError(f"device_workers must be >= 1, got {options.device_workers}")
     grouped = options.seed_group > 1 and options.run_id is None
     if grouped:
         execute_group = execute_group or load_execute_group()

@@ -159,10 +159,10 @@ def test_db_upgrade_creates_and_current_reports(tmp_path):
     target = str(tmp_path / "new.db")
     created = _invoke("db", "upgrade", "--db", target, "--json")
     assert created.exit_code == 0, created.output
-    assert json.loads(created.stdout)["revision"] == "0001"
+    assert json.loads(created.stdout)["revision"] == "0002"
     current = _invoke("db", "current", "--db", target, "--json")
     assert json.loads(current.stdout) == {
-        "database": f"sqlite:///{target}", "revision": "0001", "head": "0001"
+        "database": f"sqlite:///{target}", "revision": "0002", "head": "0002"
     }
 
 

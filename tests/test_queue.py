@@ -7,7 +7,7 @@ import time
 
 import pytest
 from dbfixtures import tiny_grid
-from sqlalchemy import func, select
+from sqlalchemy import func, select, update
 
 from tasrp.jobs import LeaseLost
 from tasrp.queue import (
@@ -186,6 +186,21 @@ def test_release_gives_the_run_back_without_using_an_attempt(db):
     assert (run.status, run.env_steps_done, run.total_env_steps) == ("done", 384, 1152)
     assert (run.steps_per_second, run.wall_time_s, run.error) == (1234.5, 5.0, None)
     assert run.lease_expires_at is None
+
+
+def test_device_time_divides_each_attempts_wall_time_by_the_runs_sharing_the_device(db):
+    enqueue_grid(db, tiny_grid(seeds="[0, 1]", max_attempts=2))
+    release_run(db, claim_run(db, "w", run_id=1), 6.0, sharing=3)
+    fail_run(db, claim_run(db, "w", run_id=1), "crash", 4.0, sharing=2)
+    complete_run(db, claim_run(db, "w", run_id=1), 1.0)
+    run = _run(db, 1)
+    assert (run.wall_time_s, run.device_time_s) == (11.0, pytest.approx(2.0 + 2.0 + 1.0))
+    with db.session() as session:  # as schema 0002 leaves a run trained before it
+        session.execute(update(Run).where(Run.id == 2).values(device_time_s=None))
+    complete_run(db, claim_run(db, "w", run_id=2), 5.0, sharing=5)
+    assert (_run(db, 2).wall_time_s, _run(db, 2).device_time_s) == (5.0, None)
+    with pytest.raises(ValueError, match="sharing the device"):
+        complete_run(db, claim_run(db, "w"), 1.0, sharing=0)
 
 
 def test_stored_errors_never_hold_the_database_password(db):

@@ -229,7 +229,9 @@ def test_table8_wall_time_throughput_and_ratio(frames, all_tables):
     cell = _row(table, algorithm="tasrp")
     assert cell["ours_hours"] == f"{tasrp_hours:.3f}"
     assert cell["ours_env_steps_per_s"] == "1500"
-    assert cell["ours_ratio_to_mappo"] == f"{tasrp_hours / mappo_hours:.3f}"
+    # the fixture has no device_time_s column: the ratio is the wall hours', marked so
+    assert cell["ours_ratio_to_mappo"] == f"{tasrp_hours / mappo_hours:.3f} (wall)"
+    assert cell["ours_device_hours"] == "not recorded"
     assert cell["paper_hours"] == "32.76" and cell["paper_days"] == "1.365"
     assert cell["paper_ratio_to_mappo"] == f"{32.76 / 30.55:.3f}"
     assert cell["devices"] == "NVIDIA H100, cpu"
@@ -237,6 +239,24 @@ def test_table8_wall_time_throughput_and_ratio(frames, all_tables):
     assert cell["ours_num_envs"] == "n/a"  # nor num_envs
     assert _row(table, algorithm="macpo")["ours_hours"] == tables.MISSING
     assert {m.algorithm for m in table.missing} == {"happo", "hatrpo", "macpo"}
+
+
+def test_table8_compares_device_hours_where_every_run_has_them(frames):
+    _, runs = frames
+    # tasrp seed 0 trained alone, seed 1 in a group of three; mappo with a partner worker
+    clean = {"r-tasrp-0": 1800.0, "r-tasrp-1": 1200.0, "r-mappo-0": 2700.0}
+    runs = runs.assign(device_time_s=runs["run_id"].map(clean))
+    table = tables.build_table8(runs)
+    tasrp, mappo = _row(table, algorithm="tasrp"), _row(table, algorithm="mappo")
+    assert tasrp["ours_device_hours"] == f"{1500.0 / 3600.0:.3f}"
+    assert mappo["ours_device_hours"] == f"{2700.0 / 3600.0:.3f}"
+    assert tasrp["ours_ratio_to_mappo"] == f"{1500.0 / 2700.0:.3f}"
+    assert tasrp["ours_hours"] == f"{2700.0 / 3600.0:.3f}"  # wall hours unchanged
+    runs.loc[runs.run_id == "r-tasrp-1", "device_time_s"] = np.nan  # trained before 0002
+    table = tables.build_table8(runs)
+    tasrp = _row(table, algorithm="tasrp")
+    assert tasrp["ours_device_hours"] == "not recorded"
+    assert tasrp["ours_ratio_to_mappo"] == f"{(2700.0 / 3600.0) / 1.5:.3f} (wall)"
 
 
 def test_table8_ignores_untrained_runs_and_shows_env_steps(frames):

@@ -33,8 +33,8 @@ def _tables(engine) -> set[str]:
     return set(inspect(engine).get_table_names()) - {"alembic_version"}
 
 
-def test_first_revision_is_shipped_and_is_head():
-    assert head_revision() == "0001"
+def test_the_shipped_revisions_end_at_the_device_time_column():
+    assert head_revision() == "0002"
 
 
 def test_empty_database_is_upgraded_to_head_on_open(db):
@@ -65,6 +65,30 @@ def test_database_of_first_revision_keeps_its_rows_through_open(db_target):
         row = session.execute(text("SELECT seed, status, attempts, max_attempts FROM runs")).one()
     database.close()
     assert tuple(row) == (4, "queued", 0, 3)  # server defaults of the first revision
+
+
+def test_device_time_is_unknown_for_runs_that_already_spent_time(db_target):
+    """0002: a run with wall time before the column existed cannot say how many shared the
+    device, so its device time is NULL; a run that never ran starts at 0."""
+    engine = create_database_engine(database_url(db_target))
+    upgrade_schema(engine, "0001")
+    with engine.begin() as connection:
+        for seed, wall in ((0, 0.0), (1, 793.9)):
+            connection.execute(
+                text(
+                    "INSERT INTO runs (config_hash, config_json, algorithm, scenario, noise, "
+                    "seed, total_env_steps, created_at, wall_time_s) VALUES (:h, '{}', 'mappo', "
+                    "'mixed', 'clean', :seed, 1152, 0, :wall)"
+                ),
+                {"h": f"h{seed}", "seed": seed, "wall": wall},
+            )
+    upgrade_schema(engine, "head")
+    with engine.connect() as connection:
+        rows = connection.execute(text("SELECT seed, device_time_s FROM runs ORDER BY seed"))
+        assert [tuple(r) for r in rows] == [(0, 0.0), (1, None)]
+    downgrade_schema(engine, "0001")
+    assert "device_time_s" not in {c["name"] for c in inspect(engine).get_columns("runs")}
+    engine.dispose()
 
 
 def test_downgrade_to_base_then_upgrade_from_base(db):

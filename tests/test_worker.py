@@ -24,6 +24,7 @@ from tasrp.executors import (
     start_local_workers,
     visible_gpus,
     worker_environments,
+    workers_per_device,
 )
 from tasrp.jobs import EvaluationRow, JobContext, JobStopped, LeaseLost
 from tasrp.provenance import capture, git_state, package_versions
@@ -217,6 +218,12 @@ def test_workers_sharing_gpus_do_not_preallocate():
     assert {e["XLA_PYTHON_CLIENT_PREALLOCATE"] for e in envs} == {"false"}
 
 
+def test_each_worker_knows_how_many_workers_share_its_device():
+    assert workers_per_device(3, ["4", "7"]) == [2, 1, 2]  # pinned as above
+    assert workers_per_device(2, ["0", "1"]) == [1, 1]
+    assert workers_per_device(2, []) == [2, 2]  # the CPU is shared by all
+
+
 def test_cpu_workers_are_not_pinned():
     assert worker_environments(2, [], {"A": "1"}) == [{"A": "1"}, {"A": "1"}]
     assert default_worker_count([]) == 1 and default_worker_count(["0", "1", "2"]) == 3
@@ -330,6 +337,26 @@ def test_a_seed_group_trains_the_seeds_of_one_config_in_one_call(db, db_target, 
     runs = [_run(db, i) for i in (1, 2, 3, 4)]
     assert [(r.status, r.attempts) for r in runs] == [("done", 1)] * 4  # none claimed twice
     assert all(r.git_commit == capture(with_device=False).git_commit for r in runs)
+
+
+def test_a_group_members_device_time_is_the_wall_time_over_the_runs_sharing_the_device(
+    db, db_target, tmp_path
+):
+    _seed_groups_fixture(db)
+
+    def group(configs, contexts, on_outcome=None):
+        time.sleep(0.05)  # a measurable wall time
+        for config, ctx in zip(configs, contexts, strict=True):
+            _complete(config, ctx)
+        return [None] * len(configs)
+
+    options = _options(db_target, tmp_path, seed_group=3, device_workers=2, max_runs=3)
+    run_worker(options, execute_group=group)
+    for run in (_run(db, i) for i in (1, 3, 4)):  # one group of three, two workers on the card
+        assert run.wall_time_s >= 0.05
+        assert run.device_time_s == pytest.approx(run.wall_time_s / 6)
+    with pytest.raises(ValueError, match="device_workers"):
+        run_worker(_options(db_target, tmp_path, device_workers=0), execute=lambda c, x: None)
 
 
 def test_seed_groups_stay_within_size_and_max_runs(db, db_target, tmp_path):
@@ -483,6 +510,7 @@ def test_local_workers_are_started_with_the_seed_group(monkeypatch, tmp_path):
     for worker in workers:
         worker.close()
     assert [command[command.index("--seed-group") + 1] for command, _ in started] == ["3", "3"]
+    assert [command[command.index("--device-workers") + 1] for command, _ in started] == ["2", "2"]
     assert all(env["TASRP_DB"] == "sqlite:///secret.db" for _, env in started)
 
 

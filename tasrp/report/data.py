@@ -8,12 +8,12 @@ store (`tasrp.store.open_database`), read-only and without migrating it.
 Frames (one row per ...):
 
 - runs (run): `run_id, algorithm, scenario` (training layout distribution), `noise, seed,
-  status, git_commit, git_dirty, device_name, wall_time_s, throughput` (the store's
-  `steps_per_second`), `env_steps_done, total_env_steps, num_envs` (from the config),
-  `config_hash, error,
-  experiments` (names, comma-separated), `spec_paths` (their grid files), `cell_config`
-  (the config's canonical JSON without its seed: runs pooled as the seeds of one cell must
-  share it, `check_one_config_per_cell`);
+  status, git_commit, git_dirty, device_name, wall_time_s, device_time_s` (NaN where not
+  recorded), `throughput` (the store's `steps_per_second`), `env_steps_done,
+  total_env_steps, num_envs` (from the config), `config_hash, error, experiments` (names,
+  comma-separated), `spec_paths` (their grid files), `cell_config` (the config's
+  canonical JSON without its seed: runs pooled as the seeds of one cell must share it,
+  `check_one_config_per_cell`);
 - evaluations (run, validation scenario, round): `run_id, algorithm, scenario` (training),
   `noise, seed, eval_scenario, round, instances`, the four paper metrics, the optional
   `time_to_first_capture, captured_share, mean_return, mean_cost`. The table and figure
@@ -54,7 +54,8 @@ TRAJECTORY_FORMAT = "tasrp-trajectory-v1"  # tasrp.evaluate.TRAJECTORY_FORMAT
 
 RUN_FRAME_COLUMNS = (
     "run_id", "algorithm", "scenario", "noise", "seed", "status", "git_commit", "git_dirty",
-    "device_name", "wall_time_s", "throughput", "env_steps_done", "total_env_steps",
+    "device_name", "wall_time_s", "device_time_s", "throughput", "env_steps_done",
+    "total_env_steps",
     "num_envs", "config_hash", "error", "experiments", "spec_paths", "cell_config",
 )
 EVALUATION_METRICS = (
@@ -208,6 +209,7 @@ def read_runs(db: Database) -> pd.DataFrame:
             "git_dirty": run.git_dirty,
             "device_name": run.device_name,
             "wall_time_s": float(run.wall_time_s),
+            "device_time_s": np.nan if run.device_time_s is None else run.device_time_s,
             "throughput": np.nan if run.steps_per_second is None else run.steps_per_second,
             "env_steps_done": int(run.env_steps_done),
             "total_env_steps": int(run.total_env_steps),

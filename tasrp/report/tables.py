@@ -659,10 +659,14 @@ def build_table8(runs: pd.DataFrame, training_scenario: str | None = None) -> Re
     """Table 8: our training wall time and env steps/s beside the paper's A30 hours.
 
     Uses the clean runs of the five main methods with a positive wall time (the database
-    stores 0 until a run has trained); the ratio to MAPPO divides by MAPPO's mean wall
-    time (ours) or 30.55 h (paper). An optional `env_steps_done` column is shown as the
-    mean number of transitions trained, and an optional `num_envs` column as the env counts
-    trained with, so that hours are compared at equal budgets and configurations.
+    stores 0 until a run has trained). Runs trained as a seed group, or by workers sharing
+    a GPU, each count the whole wall time; the optional `device_time_s` column (wall time
+    over the runs that shared the device) gives each run's device hours, and the ratio to
+    MAPPO divides device hours where both are recorded for every run, else wall hours
+    (marked "wall"); the paper's ratio divides by 30.55 h. An optional `env_steps_done`
+    column is shown as the mean number of transitions trained, and an optional `num_envs`
+    column as the env counts trained with, so that hours are compared at equal budgets and
+    configurations.
     """
     _require_columns(runs, RUN_COLUMNS, "runs")
     chosen = runs[
@@ -674,10 +678,10 @@ def build_table8(runs: pd.DataFrame, training_scenario: str | None = None) -> Re
         chosen = chosen[chosen["scenario"] == training_scenario]
     paper = pv.table8().set_index("algorithm")
     hours = chosen.groupby("algorithm")["wall_time_s"].mean() / 3600.0
+    device_hours = _device_hours(chosen)
     throughput = chosen.groupby("algorithm")["throughput"].mean()
     has_steps = "env_steps_done" in chosen.columns
     env_steps = chosen.groupby("algorithm")["env_steps_done"].mean() if has_steps else None
-    mappo_hours = hours.get("mappo", math.nan)
     rows, missing = [], []
     for algorithm in pv.MAIN_ALGORITHMS:
         mine = chosen[chosen["algorithm"] == algorithm]
@@ -693,7 +697,12 @@ def build_table8(runs: pd.DataFrame, training_scenario: str | None = None) -> Re
                 "ours_env_steps_per_s": (
                     MISSING if gap else _fmt(throughput.get(algorithm, math.nan), 0)
                 ),
-                "ours_ratio_to_mappo": MISSING if gap else _fmt(ours_hours / mappo_hours, 3),
+                "ours_device_hours": (
+                    MISSING if gap else _device_hours_text(device_hours, algorithm)
+                ),
+                "ours_ratio_to_mappo": (
+                    MISSING if gap else _ratio_to_mappo_text(hours, device_hours, algorithm)
+                ),
                 "ours_env_steps": _env_steps_text(env_steps, algorithm, gap),
                 "ours_num_envs": _num_envs_text(mine, gap),
                 "paper_hours": f"{paper.loc[algorithm, 'hours']:.2f}",
@@ -712,19 +721,43 @@ def build_table8(runs: pd.DataFrame, training_scenario: str | None = None) -> Re
     return ReportTable(
         name="table8",
         caption=(
-            "Table 8. Training wall time (mean over runs, hours) and throughput (env steps/s) "
-            f"beside the paper's times on one {pv.TABLE8_DEVICE}; compare hours only for runs "
-            "at the paper's budget (4.096e8 transitions)."
+            "Table 8. Training wall time and device time (mean over runs, hours; device "
+            "time is wall time over the runs that shared the GPU: seed-group members x "
+            "workers) and throughput (env steps/s) beside the paper's times on one "
+            f"{pv.TABLE8_DEVICE}; compare hours only for runs at the paper's budget "
+            "(4.096e8 transitions)."
         ),
         frame=pd.DataFrame(rows),
         display_columns=(
-            "algorithm", "ours_hours", "ours_env_steps_per_s", "ours_ratio_to_mappo",
-            "ours_env_steps", "ours_num_envs",
+            "algorithm", "ours_hours", "ours_device_hours", "ours_env_steps_per_s",
+            "ours_ratio_to_mappo", "ours_env_steps", "ours_num_envs",
             "paper_hours", "paper_days", "paper_ratio_to_mappo", "n_runs", "devices", "missing",
         ),
         provenance=Provenance.from_runs(runs, chosen["run_id"].unique()),
         missing=_unique(missing),
     )
+
+
+def _device_hours(chosen: pd.DataFrame) -> pd.Series:
+    """Mean device hours per algorithm, NaN where any of its runs has none recorded."""
+    if "device_time_s" not in chosen.columns:
+        return pd.Series(dtype=float)
+    grouped = chosen.groupby("algorithm")["device_time_s"]
+    complete = grouped.apply(lambda times: bool(times.notna().all()))
+    return (grouped.mean() / 3600.0).where(complete)
+
+
+def _device_hours_text(device_hours: pd.Series, algorithm: str) -> str:
+    value = device_hours.get(algorithm, math.nan)
+    return "not recorded" if math.isnan(value) else _fmt(value, 3)
+
+
+def _ratio_to_mappo_text(hours: pd.Series, device_hours: pd.Series, algorithm: str) -> str:
+    """Device hours over MAPPO's where both are recorded, else wall hours, marked so."""
+    mine, mappo = device_hours.get(algorithm, math.nan), device_hours.get("mappo", math.nan)
+    if not (math.isnan(mine) or math.isnan(mappo)):
+        return _fmt(mine / mappo, 3)
+    return f"{_fmt(hours.get(algorithm, math.nan) / hours.get('mappo', math.nan), 3)} (wall)"
 
 
 def _env_steps_text(
