@@ -13,6 +13,12 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# The tests also run the Ray executor in local mode (tests/test_ray_executor.py).
+TEST_STAMP := $(VENV)/.installed-test
+$(TEST_STAMP): $(STAMP)
+	$(BIN)/pip install --quiet -e '.[dev,ray]'
+	touch $(TEST_STAMP)
+
 venv: $(STAMP)
 
 # The quickstart grid on the CPU: queue, train, evaluate into tasrp.db, then every table
@@ -27,7 +33,7 @@ demo: $(STAMP)
 # tests, their worker subprocesses and the smoke grid share one persistent compilation
 # cache, fresh for each `make test` (a program compiled once is loaded, not rebuilt).
 TEST_WORKERS ?= 2
-test: $(STAMP)
+test: $(TEST_STAMP)
 	@cache=$$(mktemp -d -t tasrp-jax-cache.XXXXXX); \
 	JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=$$cache \
 	  $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup; \

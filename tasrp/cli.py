@@ -124,10 +124,11 @@ def _open(target: str, *, create: bool = False) -> Database:
 
 @contextlib.contextmanager
 def _stdout_to_stderr() -> Iterator[None]:
-    """Route prints to stderr while importing the training stack.
+    """Route prints to stderr while importing the training stack or running Ray tasks.
 
-    mujoco.mjx prints 'Failed to import warp' to stdout when imported; stdout must carry
-    nothing but a command's own output (--json, CSV).
+    mujoco.mjx prints 'Failed to import warp' to stdout when imported, in this process or
+    in a Ray task, whose output Ray forwards here; stdout must carry nothing but a
+    command's own output (--json, CSV).
     """
     with contextlib.redirect_stdout(sys.stderr):
         yield
@@ -284,10 +285,11 @@ def _run_ray(
         rows = run_rows(database, experiment, filters={"status": "queued"})
         return [row["id"] for row in rows]
 
-    run_with_ray(
-        url, queued(), checkpoints=checkpoints.resolve(), lease_seconds=lease_seconds,
-        pending=queued,
-    )
+    with _stdout_to_stderr():
+        run_with_ray(
+            url, queued(), checkpoints=checkpoints.resolve(), lease_seconds=lease_seconds,
+            pending=queued,
+        )
 
 
 def _watch(database: Database, experiment: str | None, finished: Any, show_live: bool) -> None:

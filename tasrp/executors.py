@@ -153,7 +153,8 @@ def run_with_ray(
 ) -> list[dict[str, list[int]]]:
     """Run the queued runs as Ray tasks (`num_gpus=1` each on a cluster with GPUs).
 
-    Connects to the cluster named by RAY_ADDRESS (else starts a local one). Each task claims
+    Connects to the cluster named by RAY_ADDRESS (else starts a local one; the tasks' output
+    reaches this process's sys.stdout and sys.stderr). Each task claims
     its run through the queue, so a run another worker holds is skipped, not run twice.
     `pending()` returns the ids still queued; they get a task again (retries after a failure
     or an expired lease) until none is left. Returns each task's worker summary.
@@ -175,13 +176,18 @@ def run_with_ray(
 
     in_flight = {submit(run_id): run_id for run_id in run_ids}
     summaries = []
-    while in_flight:
-        ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=poll_seconds)
-        for ref in ready:
-            in_flight.pop(ref)
-            summaries.append(ray.get(ref))
-        running = set(in_flight.values())
-        for run_id in pending():
-            if run_id not in running:
-                in_flight[submit(run_id)] = run_id
+    try:
+        while in_flight:
+            ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=poll_seconds)
+            for ref in ready:
+                in_flight.pop(ref)
+                summaries.append(ray.get(ref))
+            running = set(in_flight.values())
+            for run_id in pending():
+                if run_id not in running:
+                    in_flight[submit(run_id)] = run_id
+    finally:
+        # Disconnects (and stops a local cluster) so that no task's log line arrives after
+        # the caller stopped routing them.
+        ray.shutdown()
     return summaries

@@ -21,9 +21,12 @@ pytestmark = [
 ]
 
 
-def _tasrp(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+def _tasrp(*args: str, cwd: Path, path: Path | None = None) -> subprocess.CompletedProcess[str]:
+    """The real entry point on `args`; `path` goes first on PYTHONPATH."""
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
     env.pop("TASRP_DB", None)
+    if path is not None:
+        env["PYTHONPATH"] = os.pathsep.join([str(path), env.get("PYTHONPATH", "")])
     return subprocess.run(
         [str(TASRP), *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=120
     )
@@ -125,14 +128,16 @@ def test_bad_options_exit_2_before_anything_is_queued(tmp_path):
 
 
 def test_ray_executor_without_ray_exits_2_and_queues_nothing(tmp_path):
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        pass
-    else:
-        pytest.skip("ray is installed here")
+    # `make test` installs ray (tests/test_ray_executor.py): a module that fails to import
+    # stands in for it here, as on a machine without it.
+    hidden = tmp_path / "hidden" / "ray"
+    hidden.mkdir(parents=True)
+    (hidden / "__init__.py").write_text("raise ImportError(\"No module named 'ray'\")\n")
     (tmp_path / "smoke.yaml").write_text(SMOKE)
-    done = _tasrp("run", "smoke.yaml", "--db", "a.db", "--executor", "ray", cwd=tmp_path)
+    done = _tasrp(
+        "run", "smoke.yaml", "--db", "a.db", "--executor", "ray", cwd=tmp_path,
+        path=tmp_path / "hidden",
+    )
     assert done.returncode == 2
     assert "pip install 'tasrp[ray]'" in done.stderr
     assert not (tmp_path / "a.db").exists()

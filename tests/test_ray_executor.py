@@ -1,0 +1,53 @@
+"""The Ray executor in local mode (issue 8) through the real `tasrp run --executor ray`.
+
+Ray starts a local cluster on this machine (no GPU: its tasks ask for none); each task is
+a worker that claims exactly its run through the queue, so the database stays the one
+source of truth and no run is trained twice.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+from sqlalchemy import select
+
+from tasrp.store.database import open_database
+from tasrp.store.schema import Evaluation, Run
+
+pytest.importorskip("ray", reason="`make test` installs it: pip install -e '.[dev,ray]'")
+
+ROOT = Path(__file__).resolve().parent.parent
+TASRP = ROOT / ".venv" / "bin" / "tasrp"
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(not TASRP.exists(), reason="run `make test` (it builds .venv)"),
+]
+
+
+def test_the_smoke_grid_runs_as_one_ray_task_per_run(tmp_path):
+    (tmp_path / "smoke.yaml").write_text((ROOT / "experiments" / "smoke.yaml").read_text())
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "RAY_ADDRESS": ""}  # a local cluster
+    env.pop("TASRP_DB", None)
+    done = subprocess.run(
+        [str(TASRP), "run", "smoke.yaml", "--db", "r.db", "--checkpoints", "ck",
+         "--executor", "ray", "--json"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=540,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert json.loads(done.stdout)["counts"] == {"queued": 0, "running": 0, "done": 2, "failed": 0}
+    db = open_database(tmp_path / "r.db", must_exist=True)
+    with db.session(write=False) as session:
+        runs = session.scalars(select(Run).order_by(Run.id)).all()
+        rounds = session.scalars(select(Evaluation.run_id)).all()
+    db.close()
+    assert [(r.algorithm, r.status, r.attempts) for r in runs] == [
+        ("mappo", "done", 1), ("tasrp", "done", 1)  # each claimed once
+    ]
+    # each by the task made for it (tasrp.executors.run_with_ray names them)
+    assert [r.worker_id.split("-")[1] for r in runs] == [f"run{r.id}" for r in runs]
+    assert sorted(set(rounds)) == [r.id for r in runs] and len(rounds) == 2 * 3 * 2
