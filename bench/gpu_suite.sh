@@ -21,18 +21,19 @@ train=(python3 -m bench.train_throughput --chunk 43 --repeats 2)
 # envs, TASRP at 1,024 (with ceiling) and 16,384, the five algorithms at 1,024; on an H200
 # (2026-12-15) the env breakdown at 1,024, the reset-slot sweep at 16,384, TASRP with three
 # vmapped seeds, MAPPO at 4,096. Still missing, in the order below (each piece's cap now
-# leaves room for its compile, which the last suite's caps did not):
+# leaves room for its compile, which the last suite's caps did not); the first three are
+# rows the issues name, the rest diagnostics:
 # Issue 2: the env at 4,096 and 65,536 envs, the sizes the issue names that have no GPU row.
 piece 150 python3 -m bench.env_throughput --envs 4096 65536 --repeats 2 \
   --name env_throughput_sizes_gpu
-# Issue 2: whether 1,024 envs gain from fewer reset rounds as 16,384 did (slots 0 = 32).
-piece 90 python3 -m bench.env_throughput --envs 1024 --repeats 3 --reset-slots 0 64 128 \
-  --name env_throughput_slots_1024_gpu
 # Issue 3: TASRP at 4,096 envs with its ceiling (the last cap, 90 s, wrote nothing).
 piece 150 "${train[@]}" --algorithm tasrp --num-envs 4096 --chunk 20 \
   --name train_throughput_tasrp_4096_gpu
 piece 100 "${train[@]}" --algorithm mappo --num-envs 16384 --chunk 10 --no-ceiling \
   --name train_throughput_mappo_16k_gpu
+# Issue 2: whether 1,024 envs gain from fewer reset rounds as 16,384 did (slots 0 = 32).
+piece 90 python3 -m bench.env_throughput --envs 1024 --repeats 3 --reset-slots 0 64 128 \
+  --name env_throughput_slots_1024_gpu
 piece 100 python3 -m bench.env_throughput --envs 16384 --repeats 3 --breakdown \
   --name env_breakdown_16k_gpu
 piece 120 "${train[@]}" --algorithm tasrp --num-envs 16384 --chunk 10 \
