@@ -29,8 +29,16 @@ pytestmark = [
 ]
 
 
-def test_the_smoke_grid_runs_as_one_ray_task_per_run(tmp_path):
-    (tmp_path / "smoke.yaml").write_text((ROOT / "experiments" / "smoke.yaml").read_text())
+def test_a_grid_runs_as_one_ray_task_per_run(tmp_path):
+    # The smoke grid cut to two seeds of its cheaper algorithm, evaluated in one scenario:
+    # two tasks at once, few programs to compile.
+    grid = (ROOT / "experiments" / "smoke.yaml").read_text()
+    for old, new in (("algorithm: [mappo, tasrp]", "algorithm: [mappo]"),
+                     ("seed: [0]", "seed: [0, 1]"),
+                     ("scenarios: [random, blocking, gate]", "scenarios: [random]")):
+        assert old in grid, f"experiments/smoke.yaml no longer says {old!r}"
+        grid = grid.replace(old, new)
+    (tmp_path / "smoke.yaml").write_text(grid)
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "RAY_ADDRESS": ""}  # a local cluster
     env.pop("TASRP_DB", None)
     done = subprocess.run(
@@ -45,9 +53,9 @@ def test_the_smoke_grid_runs_as_one_ray_task_per_run(tmp_path):
         runs = session.scalars(select(Run).order_by(Run.id)).all()
         rounds = session.scalars(select(Evaluation.run_id)).all()
     db.close()
-    assert [(r.algorithm, r.status, r.attempts) for r in runs] == [
-        ("mappo", "done", 1), ("tasrp", "done", 1)  # each claimed once
+    assert [(r.seed, r.status, r.attempts) for r in runs] == [
+        (0, "done", 1), (1, "done", 1)  # each claimed once
     ]
     # each by the task made for it (tasrp.executors.run_with_ray names them)
     assert [r.worker_id.split("-")[1] for r in runs] == [f"run{r.id}" for r in runs]
-    assert sorted(set(rounds)) == [r.id for r in runs] and len(rounds) == 2 * 3 * 2
+    assert sorted(set(rounds)) == [r.id for r in runs] and len(rounds) == 2 * 1 * 2
