@@ -61,12 +61,11 @@ def worker_environments(count: int, gpus: list[str], base: dict[str, str]) -> li
     return environments
 
 
-def workers_per_device(count: int, gpus: list[str]) -> list[int]:
-    """For each of `count` local workers (pinned as `worker_environments` pins them), how many
-    workers share its device: those pinned to its GPU, or all of them on the CPU."""
-    if not gpus:
-        return [count] * count
-    return [len(range(index % len(gpus), count, len(gpus))) for index in range(count)]
+def workers_per_device(environments: list[dict[str, str]]) -> list[int]:
+    """For each worker of `worker_environments`, how many workers share its device: those
+    pinned to its GPU, or all of them where none is pinned (the CPU)."""
+    pinned = [env.get("CUDA_VISIBLE_DEVICES") for env in environments]
+    return [pinned.count(device) for device in pinned]
 
 
 @dataclass
@@ -105,8 +104,9 @@ def start_local_workers(
     log_dir.mkdir(parents=True, exist_ok=True)
     base = {**os.environ, "TASRP_DB": db_url}
     workers = []
-    sharing = workers_per_device(count, gpus)
-    for index, env in enumerate(worker_environments(count, gpus, base)):
+    environments = worker_environments(count, gpus, base)
+    sharing = workers_per_device(environments)
+    for index, env in enumerate(environments):
         worker_id = f"{os.uname().nodename}-{os.getpid()}-w{index}"
         log_path = log_dir / f"{worker_id}.log"
         log_file = log_path.open("ab")

@@ -219,9 +219,9 @@ def test_workers_sharing_gpus_do_not_preallocate():
 
 
 def test_each_worker_knows_how_many_workers_share_its_device():
-    assert workers_per_device(3, ["4", "7"]) == [2, 1, 2]  # pinned as above
-    assert workers_per_device(2, ["0", "1"]) == [1, 1]
-    assert workers_per_device(2, []) == [2, 2]  # the CPU is shared by all
+    assert workers_per_device(worker_environments(3, ["4", "7"], {})) == [2, 1, 2]
+    assert workers_per_device(worker_environments(2, ["0", "1"], {})) == [1, 1]
+    assert workers_per_device(worker_environments(2, [], {})) == [2, 2]  # all share the CPU
 
 
 def test_cpu_workers_are_not_pinned():
