@@ -10,9 +10,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
+from entrypoint import ROOT, TASRP, run_tasrp
 
-ROOT = Path(__file__).resolve().parent.parent
-TASRP = ROOT / ".venv" / "bin" / "tasrp"
 SMOKE = (ROOT / "experiments" / "smoke.yaml").read_text()
 
 pytestmark = [
@@ -23,13 +22,10 @@ pytestmark = [
 
 def _tasrp(*args: str, cwd: Path, path: Path | None = None) -> subprocess.CompletedProcess[str]:
     """The real entry point on `args`; `path` goes first on PYTHONPATH."""
-    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    env.pop("TASRP_DB", None)
-    if path is not None:
-        env["PYTHONPATH"] = os.pathsep.join([str(path), env.get("PYTHONPATH", "")])
-    return subprocess.run(
-        [str(TASRP), *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=120
-    )
+    if path is None:
+        return run_tasrp(*args, cwd=cwd)
+    search = os.pathsep.join([str(path), os.environ.get("PYTHONPATH", "")])
+    return run_tasrp(*args, cwd=cwd, extra_env={"PYTHONPATH": search})
 
 
 def _fingerprint(db: Path) -> dict[str, str]:

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -20,13 +19,12 @@ import time
 from pathlib import Path
 
 import pytest
+from entrypoint import ROOT, TASRP, cli_env, run_tasrp
 from sqlalchemy import func, select
 
 from tasrp.store.database import open_database
 from tasrp.store.schema import Artifact, Curve, Evaluation, Run
 
-ROOT = Path(__file__).resolve().parent.parent
-TASRP = ROOT / ".venv" / "bin" / "tasrp"
 SMOKE = ROOT / "experiments" / "smoke.yaml"
 SCENARIOS = ("random", "blocking", "gate")
 
@@ -36,22 +34,8 @@ pytestmark = [
 ]
 
 
-def _env() -> dict[str, str]:
-    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    env.pop("TASRP_DB", None)
-    env.pop("TASRP_CHECKPOINTS", None)
-    return env
-
-
 def _tasrp(*args: str, cwd: Path, timeout: float = 1200) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [str(TASRP), *args],
-        cwd=cwd,
-        env=_env(),
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
+    return run_tasrp(*args, cwd=cwd, timeout=timeout)
 
 
 def _sha256(path: Path) -> str:
@@ -127,7 +111,7 @@ def _worker(tmp_path: Path, name: str) -> subprocess.Popen[bytes]:
             "ckpt",
         ],
         cwd=tmp_path,
-        env=_env(),
+        env=cli_env(),
         stdout=log,
         stderr=subprocess.STDOUT,
     )

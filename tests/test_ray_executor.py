@@ -8,20 +8,15 @@ source of truth and no run is trained twice.
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-from pathlib import Path
 
 import pytest
+from entrypoint import ROOT, TASRP, run_tasrp
 from sqlalchemy import select
 
 from tasrp.store.database import open_database
 from tasrp.store.schema import Evaluation, Run
 
 pytest.importorskip("ray", reason="`make test` installs it: pip install -e '.[dev,ray]'")
-
-ROOT = Path(__file__).resolve().parent.parent
-TASRP = ROOT / ".venv" / "bin" / "tasrp"
 
 pytestmark = [
     pytest.mark.slow,
@@ -39,12 +34,9 @@ def test_a_grid_runs_as_one_ray_task_per_run(tmp_path):
         assert old in grid, f"experiments/smoke.yaml no longer says {old!r}"
         grid = grid.replace(old, new)
     (tmp_path / "smoke.yaml").write_text(grid)
-    env = {**os.environ, "JAX_PLATFORMS": "cpu", "RAY_ADDRESS": ""}  # a local cluster
-    env.pop("TASRP_DB", None)
-    done = subprocess.run(
-        [str(TASRP), "run", "smoke.yaml", "--db", "r.db", "--checkpoints", "ck",
-         "--executor", "ray", "--json"],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=540,
+    done = run_tasrp(
+        "run", "smoke.yaml", "--db", "r.db", "--checkpoints", "ck", "--executor", "ray",
+        "--json", cwd=tmp_path, timeout=540, extra_env={"RAY_ADDRESS": ""},  # a local cluster
     )
     assert done.returncode == 0, done.stderr[-3000:]
     assert json.loads(done.stdout)["counts"] == {"queued": 0, "running": 0, "done": 2, "failed": 0}
