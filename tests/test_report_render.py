@@ -449,6 +449,16 @@ def test_figure3_axes_palette_and_missing_note(tmp_path):
     _check_png(figures.write_figure(built, tmp_path, dpi=DPI), built.figure)
 
 
+def test_a_rebuilt_figure_is_byte_identical(tmp_path, monkeypatch):
+    # matplotlib dates a PDF from SOURCE_DATE_EPOCH when set: two builds a day apart
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "0")
+    first = figures.write_figure(figures.build_figure3(curve_fixture()), tmp_path / "a", dpi=DPI)
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "86400")
+    again = figures.write_figure(figures.build_figure3(curve_fixture()), tmp_path / "b", dpi=DPI)
+    for suffix in ("png", "pdf"):
+        assert first[suffix].read_bytes() == again[suffix].read_bytes(), suffix
+
+
 def test_figure4_and_5_panels(tmp_path):
     curves = curve_fixture()
     four = figures.build_figure4(curves)

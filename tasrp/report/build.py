@@ -19,6 +19,7 @@ from typing import Any
 import pandas as pd
 
 from tasrp.env.params import SCENARIOS
+from tasrp.report import claims as cl
 from tasrp.report import figures as fg
 from tasrp.report import paper_values as pv
 from tasrp.report import tables as tb
@@ -40,6 +41,7 @@ TABLE_NAMES = {
     "time": "table8",
     "noise": "table9",
     "ablation": "table10",
+    "claims": "claims",
 }
 FIGURE_NAMES = {
     "success": "figure3",
@@ -51,6 +53,7 @@ FIGURE_NAMES = {
     "ablation-curves": "figure9",
     "ablation-tradeoff": "figure10",
 }
+TABLE_REQUESTS = {name: request for request, name in TABLE_NAMES.items()}
 INDEX_FILE = "index.json"
 README_FILE = "README.md"
 TRAJECTORY_PREFERENCE = (*pv.MAIN_ALGORITHMS, *pv.ABLATION_ALGORITHMS[1:])
@@ -178,6 +181,9 @@ def build_table(request: str, data: ReportData, options: BuildOptions) -> tb.Rep
         "time": lambda: tb.build_table8(runs, scenario),
         "noise": lambda: tb.build_table9(evaluations, runs, scenario, **boot),
         "ablation": lambda: tb.build_table10(evaluations, runs, scenario, **boot),
+        "claims": lambda: cl.build_claims(
+            {name: builders[TABLE_REQUESTS[name]]() for name in cl.TABLES_USED}
+        ),
     }
     return builders[request]()
 
@@ -347,7 +353,8 @@ def _read_index(path: Path) -> dict[str, Any]:
 
 
 def _item_order(name: str) -> tuple[int, int]:
-    kind = 0 if name.startswith("table") else 1
+    # Tables in the paper's order, then the claims drawn from them, then figures.
+    kind = 0 if name.startswith("table") else 1 if name == "claims" else 2
     digits = "".join(ch for ch in name if ch.isdigit())
     return kind, int(digits or 0)
 

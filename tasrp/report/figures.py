@@ -563,5 +563,6 @@ def write_figure(
     stem = name or report_figure.name
     paths = {suffix: out / f"{stem}.{suffix}" for suffix in ("png", "pdf")}
     report_figure.figure.savefig(paths["png"], dpi=dpi)
-    report_figure.figure.savefig(paths["pdf"])
+    # No creation date: a rebuild from an unchanged database leaves the PDF byte-identical.
+    report_figure.figure.savefig(paths["pdf"], metadata={"CreationDate": None})
     return paths

@@ -648,6 +648,8 @@ def _cross_scenario_iqm(
     matrix, run_ids = stats.seed_score_matrix(cell, metric, pv.SCENARIO_ORDER)
     if len(run_ids) < 2:
         return "n/a (1 seed)"
+    if reps < 1:
+        return f"{_fmt(stats.iqm(matrix), 3)} (no bootstrap)"
     low, high = stats.stratified_bootstrap_ci(matrix, reps=reps, seed=seed)
     return f"{_fmt(stats.iqm(matrix), 3)} {_fmt_interval(low, high)}"
 
@@ -715,6 +717,10 @@ def build_table8(runs: pd.DataFrame, training_scenario: str | None = None) -> Re
                 "missing": "" if gap is None else gap.describe(),
                 "ours_hours_value": ours_hours,
                 "ours_env_steps_per_s_value": throughput.get(algorithm, math.nan),
+                "ours_device_hours_value": device_hours.get(algorithm, math.nan),
+                "ours_env_steps_value": (
+                    math.nan if env_steps is None else env_steps.get(algorithm, math.nan)
+                ),
                 "paper_hours_value": float(paper.loc[algorithm, "hours"]),
             }
         )
