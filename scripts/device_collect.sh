@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # After a `scripts/device_run.sh` command: keep its state for the next command (carried as
-# .device_state, ignored by git) and merge its finished runs into registry/results.db.
+# .device_state, ignored by git), merge its finished runs into registry/results.db, and
+# rebuild reports/ and registry/baselines/paper.json from it.
 #   bash scripts/device_collect.sh <files_at of the device reply>
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -28,3 +29,16 @@ for first in "$FILES"/state-*.tar.gz "$FILES"/state-*.tar.gz.part00; do
     echo "warning: that is over the device's 64 MiB carry limit: run fewer groups in flight" >&2
   fi
 done
+# The committed reports and paper baseline follow the merged database (tests/test_registry.py
+# checks both): every paper grid with a done run is reported and gated.
+grids=()
+for grid in paper-main paper-noise paper-ablation; do
+  if "$TASRP" runs list --db registry/results.db -e "$grid" --status done --json 2>/dev/null \
+      | "$PYTHON" -c 'import json, sys; sys.exit(0 if json.load(sys.stdin) else 1)'; then
+    grids+=(-e "$grid")
+  fi
+done
+if (( ${#grids[@]} )); then
+  "$TASRP" report --all --db registry/results.db "${grids[@]}"
+  "$TASRP" check registry/baselines/paper.json --db registry/results.db "${grids[@]}" --update
+fi

@@ -203,7 +203,7 @@ def test_new_baselines_hold_every_key_and_changes_are_listed():
         "changed algorithm=tasrp scenario=mixed noise=clean eval_scenario=gate "
         "success_rate: 0.8 -> 0.75",
     ]
-    assert baseline_changes(new, new) == ["no change in entries or tolerances"]
+    assert baseline_changes(new, new) == []
     assert unbaselined_keys(old, frame) == [("mappo", "mixed", "clean", "random")]
     assert parse_baseline(new.to_dict()) == new
 
@@ -349,8 +349,10 @@ def test_update_keeps_tolerances_and_prints_what_changed(cli, databases, tmp_pat
     changed = [line for line in result.output.splitlines() if "changed" in line]
     assert len(changed) == 6 and all("success_rate" in line for line in changed)
     assert json.loads(path.read_text())["tolerances"]["success_rate"]["max_regression"] == 0.3
+    written = path.read_bytes()
     again = _check(cli, path, "--db", worse.url, "--update")
-    assert "no change in entries or tolerances" in again.output
+    assert "no change in entries or tolerances" in again.output and "left as is" in again.output
+    assert path.read_bytes() == written  # not rewritten: `created` keeps its date
 
 
 def test_run_smoke_refuses_a_database_argument(cli, tmp_path):

@@ -16,9 +16,16 @@ from tests.entrypoint import ROOT, run_tasrp
 REGISTRY_DB = ROOT / "registry" / "results.db"
 PAPER_BASELINE = ROOT / "registry" / "baselines" / "paper.json"
 REPORTS = ROOT / "reports"
-# The paper grids with done runs in registry/results.db; add paper-noise and paper-ablation
-# here as their runs are merged (and rerun `tasrp check ... --update` with all of them).
-PAPER_EXPERIMENTS = ("paper-main",)
+
+
+def _last_build() -> dict:
+    """How reports/ was last built (the grids and training layouts it reports);
+    scripts/device_collect.sh rebuilds reports/ and paper.json from the same grids."""
+    return json.loads((REPORTS / "index.json").read_text())["last_build"]
+
+
+def _experiment_args(last_build: dict) -> list[str]:
+    return [arg for name in last_build["experiments"] for arg in ("-e", name)]
 
 
 @pytest.fixture()
@@ -29,9 +36,8 @@ def database_copy(tmp_path):
 
 
 def test_the_paper_baseline_passes_on_the_committed_database(database_copy, tmp_path):
-    experiments = [arg for name in PAPER_EXPERIMENTS for arg in ("-e", name)]
-    result = run_tasrp("check", str(PAPER_BASELINE), "--db", str(database_copy), *experiments,
-                       cwd=tmp_path)
+    result = run_tasrp("check", str(PAPER_BASELINE), "--db", str(database_copy),
+                       *_experiment_args(_last_build()), cwd=tmp_path)
     assert result.returncode == 0, result.stdout + result.stderr
     baseline = json.loads(PAPER_BASELINE.read_text())
     compared = sum(len(entry["metrics"]) for entry in baseline["entries"])
@@ -40,12 +46,11 @@ def test_the_paper_baseline_passes_on_the_committed_database(database_copy, tmp_
 
 
 def test_the_committed_tables_are_what_the_committed_database_rebuilds(database_copy, tmp_path):
-    last_build = json.loads((REPORTS / "index.json").read_text())["last_build"]
-    experiments = [arg for name in last_build["experiments"] for arg in ("-e", name)]
+    last_build = _last_build()
     out = tmp_path / "reports"
     result = run_tasrp(
         "report", "--all", "--db", str(database_copy), "--out", str(out),
-        "--training-scenario", last_build["training_scenario"], *experiments,
+        "--training-scenario", last_build["training_scenario"], *_experiment_args(last_build),
         cwd=ROOT, timeout=300.0,  # trajectory artifacts are recorded relative to the root
     )
     assert result.returncode == 0, result.stdout + result.stderr

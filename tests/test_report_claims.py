@@ -46,7 +46,8 @@ def _frames(cells, seed_offsets=SEED_OFFSETS) -> tuple[pd.DataFrame, pd.DataFram
                     "noise": noise, "seed": seed, "git_commit": "planted",
                     "device_name": "planted", "throughput": 1.0,
                     "wall_time_s": 3600.0 * hours.get(algorithm, 1.0),
-                    "env_steps_done": claims.PAPER_BUDGET,
+                    # whole iterations of 1,024 x 24 transitions, as a real run trains
+                    "env_steps_done": 409_583_616,
                 }
             )
             for scenario in pv.SCENARIO_ORDER:

@@ -32,6 +32,9 @@ NOT_MEASURED = "not measured"
 # TASRP's success in every scenario. The paper's collapses fall to 0.17-0.20 of it.
 COLLAPSE_FRACTION = 0.5
 PAPER_BUDGET = TrainConfig().total_env_steps
+# A run trains whole iterations (num_envs x H transitions each), so it stops a little
+# short of the budget: 409,583,616 transitions at 1,024 envs and H = 24 (4e-5 short).
+BUDGET_RTOL = 1e-3
 TABLES_USED = ("table6", "table8", "table9", "table10")
 
 
@@ -285,7 +288,7 @@ def training_time_order(tables: dict[str, ReportTable]) -> Finding:
     if hours.isna().any():
         return _not_measured(table, compared, "clean")
     budgets = frame["ours_env_steps_value"]
-    if not np.allclose(budgets.to_numpy(dtype=float), PAPER_BUDGET, rtol=1e-6):
+    if not np.allclose(budgets.to_numpy(dtype=float), PAPER_BUDGET, rtol=BUDGET_RTOL):
         trained = ", ".join(f"{_label(a)} {budgets[a]:.4g}" for a in compared)
         return Finding(
             NOT_MEASURED,

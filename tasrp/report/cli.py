@@ -265,8 +265,13 @@ def _update(path: Path, data: Any, grid: str | None) -> None:
     if not new.entries:
         _fail(f"{data.database} holds no evaluations of done runs: nothing to write to {path}",
               EXIT_BAD_INPUT)
+    changes = baseline_changes(old, new)
+    if not changes:
+        # Rewriting would only move `created`: an unchanged baseline stays byte-identical.
+        typer.echo(f"{path}: no change in entries or tolerances from {data.database}; left as is")
+        return
     typer.echo(f"{'updating' if old else 'creating'} {path} from {data.database}:")
-    for line in baseline_changes(old, new):
+    for line in changes:
         typer.echo(f"  {line}")
     _write_baseline(path, new)
     typer.echo(f"wrote {path} ({len(new.entries)} entries)")

@@ -351,7 +351,8 @@ def default_tolerances() -> dict[str, Tolerance]:
 
 
 def baseline_changes(old: Baseline | None, new: Baseline) -> list[str]:
-    """Human-readable differences between two baselines (entries and tolerances)."""
+    """Human-readable differences between two baselines (entries and tolerances); empty
+    when they agree on both."""
     if old is None:
         return [f"new baseline: {len(new.entries)} entries, metrics {sorted(new.tolerances)}"]
     lines = []
@@ -373,4 +374,4 @@ def baseline_changes(old: Baseline | None, new: Baseline) -> list[str]:
                     f"changed {format_key(key)} {metric}: {before.get(metric)} -> "
                     f"{after.get(metric)}"
                 )
-    return lines or ["no change in entries or tolerances"]
+    return lines
