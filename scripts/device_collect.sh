@@ -30,11 +30,12 @@ for first in "$FILES"/state-*.tar.gz "$FILES"/state-*.tar.gz.part00; do
   fi
 done
 # The committed reports and paper baseline follow the merged database (tests/test_registry.py
-# checks both): every paper grid with a done run is reported and gated.
+# checks both): every paper grid with a done run is reported and gated (`runs list` prints
+# nothing for a grid the database does not know yet).
 grids=()
 for grid in paper-main paper-noise paper-ablation; do
   if "$TASRP" runs list --db registry/results.db -e "$grid" --status done --json 2>/dev/null \
-      | "$PYTHON" -c 'import json, sys; sys.exit(0 if json.load(sys.stdin) else 1)'; then
+      | "$PYTHON" -c 'import json, sys; text = sys.stdin.read(); sys.exit(0 if text.strip() and json.loads(text) else 1)'; then
     grids+=(-e "$grid")
   fi
 done
