@@ -17,23 +17,20 @@ piece() {  # piece CAP command...: run with timeout min(CAP, seconds left); skip
   timeout "$cap" "$@"
 }
 train=(python3 -m bench.train_throughput --chunk 43 --repeats 2)
-# Measured so far (docs/BENCHMARKS.md): on the H100 (2026-12-14) the env at 1,024 and 16,384
-# envs, TASRP at 1,024 (with ceiling) and 16,384, the five algorithms at 1,024; on an H200
-# (2026-12-15) the env breakdown at 1,024, the reset-slot sweep at 16,384, TASRP with three
-# vmapped seeds, MAPPO at 4,096. Still missing, in the order below (each piece's cap now
-# leaves room for its compile, which the last suite's caps did not); the first three are
-# rows the issues name, the rest diagnostics:
-# Issue 2: the env at 4,096 and 65,536 envs, the sizes the issue names that have no GPU row.
-piece 150 python3 -m bench.env_throughput --envs 4096 65536 --repeats 2 \
-  --name env_throughput_sizes_gpu
-# Issue 3: TASRP at 4,096 envs with its ceiling (the last cap, 90 s, wrote nothing).
-piece 150 "${train[@]}" --algorithm tasrp --num-envs 4096 --chunk 20 \
-  --name train_throughput_tasrp_4096_gpu
-piece 100 "${train[@]}" --algorithm mappo --num-envs 16384 --chunk 10 --no-ceiling \
-  --name train_throughput_mappo_16k_gpu
-# Issue 2: whether 1,024 envs gain from fewer reset rounds as 16,384 did (slots 0 = 32).
-piece 90 python3 -m bench.env_throughput --envs 1024 --repeats 3 --reset-slots 0 64 128 \
-  --name env_throughput_slots_1024_gpu
+# Measured so far (docs/BENCHMARKS.md): on H100s the env at 1,024, 4,096, 16,384 and 65,536
+# envs and the 1,024-env slot sweep, TASRP at 1,024 (with ceiling), 4,096 (with ceiling)
+# and 16,384, MAPPO at 1,024 and 16,384, the other algorithms at 1,024; on an H200 the env
+# breakdown at 1,024, the slot sweep at 16,384, TASRP with three vmapped seeds, MAPPO at
+# 4,096. Still missing, in the order below: the rows issue 3 asks on the H100 that only an
+# H200 gave (MAPPO at 4,096 envs; three vmapped seeds of TASRP and of MAPPO), then
+# diagnostics.
+piece 100 "${train[@]}" --algorithm mappo --num-envs 4096 --chunk 20 --no-ceiling \
+  --name train_throughput_mappo_4096_gpu
+piece 100 "${train[@]}" --algorithm tasrp --num-envs 1024 --seeds 3 --no-ceiling \
+  --name train_throughput_tasrp_3seeds_h100
+piece 90 "${train[@]}" --algorithm mappo --num-envs 1024 --seeds 3 --no-ceiling \
+  --name train_throughput_mappo_3seeds_gpu
+# Issue 2: where the 16,384-env step's time goes (only the 1,024 breakdown exists).
 piece 100 python3 -m bench.env_throughput --envs 16384 --repeats 3 --breakdown \
   --name env_breakdown_16k_gpu
 piece 120 "${train[@]}" --algorithm tasrp --num-envs 16384 --chunk 10 \
