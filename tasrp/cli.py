@@ -54,6 +54,7 @@ class ExportTable(StrEnum):
     evaluations = "evaluations"
     runs = "runs"
     curves = "curves"
+    attempts = "attempts"
 
 
 class ExportFormat(StrEnum):
@@ -499,7 +500,8 @@ def runs_show(
     db: DbOption = "tasrp.db",
     as_json: JsonOption = False,
 ) -> None:
-    """One run: status, error, provenance, evaluation means, curves, artifacts, config.
+    """One run: status, error, provenance, evaluation means, curves, artifacts, attempts,
+    config.
 
     Example: tasrp runs show 3
     """
@@ -518,7 +520,9 @@ def runs_show(
         _print_json(details)
         return
     console = _console()
-    skip = {"config", "evaluation_means", "curve_points", "artifacts", "package_versions"}
+    skip = {
+        "config", "evaluation_means", "curve_points", "artifacts", "package_versions", "attempts",
+    }
     for key, value in details.items():
         if key not in skip:
             console.print(f"[bold]{key}[/bold]: {value}", highlight=False)
@@ -528,6 +532,8 @@ def runs_show(
     console.print(f"[bold]curve points[/bold]: {details['curve_points']}")
     for artifact in details["artifacts"]:
         console.print(f"[bold]artifact[/bold]: {artifact}")
+    for attempt in details["attempts"]:
+        console.print(f"[bold]attempt {attempt['number']}[/bold]: {attempt}", highlight=False)
     console.print_json(json.dumps(details["config"]))
 
 
@@ -545,11 +551,14 @@ def export(
         typer.Option("--include-unfinished", help="Also rows of runs not done (may be partial)."),
     ] = False,
 ) -> None:
-    """Results as CSV or JSON: evaluation rounds, runs, or training curves.
+    """Results as CSV or JSON: evaluation rounds, runs, training curves, or attempts (each
+    claim of a run: worker, commit, device, time, env steps).
 
     Only finished runs unless --include-unfinished.
 
     Example: tasrp export evaluations --experiment paper-main --out paper-main.csv
+
+    Example: tasrp export attempts --db registry/results.db --format json
     """
     from tasrp.export import EXPORT_COLUMNS, table_rows, write_csv, write_json
 

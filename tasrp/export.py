@@ -14,9 +14,17 @@ from typing import IO, Any
 from sqlalchemy import Select, select
 
 from tasrp.store.database import Database
-from tasrp.store.schema import Artifact, Curve, Evaluation, Experiment, ExperimentRun, Run
+from tasrp.store.schema import (
+    Artifact,
+    Attempt,
+    Curve,
+    Evaluation,
+    Experiment,
+    ExperimentRun,
+    Run,
+)
 
-TABLES = ("runs", "evaluations", "curves")
+TABLES = ("runs", "evaluations", "curves", "attempts")
 RUN_COLUMNS = (
     "id", "config_hash", "algorithm", "scenario", "noise", "seed", "status", "attempts",
     "max_attempts", "worker_id", "total_env_steps", "env_steps_done", "steps_per_second",
@@ -28,12 +36,18 @@ EVALUATION_COLUMNS = (
     "boundary_crash_rate", "inter_uav_collisions", "time_to_first_capture", "captured_share",
     "mean_return", "mean_cost", "extras",
 )
+ATTEMPT_COLUMNS = (
+    "number", "worker_id", "outcome", "started_at", "ended_at", "env_steps_start",
+    "env_steps_end", "wall_time_s", "device_time_s", "git_commit", "git_dirty",
+    "python_version", "device_kind", "device_name",
+)
 _RUN_KEY = ("algorithm", "scenario", "noise", "seed", "config_hash")
 _RUN_IDENTITY = ("run_id", "algorithm", "train_scenario", "noise", "seed", "config_hash")
 EXPORT_COLUMNS = {
     "runs": RUN_COLUMNS,
     "evaluations": (*_RUN_IDENTITY, *EVALUATION_COLUMNS),
     "curves": (*_RUN_IDENTITY, "env_step", "metric", "value"),
+    "attempts": (*_RUN_IDENTITY, *ATTEMPT_COLUMNS),
 }
 
 
@@ -111,6 +125,28 @@ def curve_rows(
     return [dict(zip(EXPORT_COLUMNS["curves"], row, strict=True)) for row in rows]
 
 
+def attempt_rows(
+    db: Database, experiment: str | None = None, *, include_unfinished: bool = False
+) -> list[dict[str, Any]]:
+    """One dict per attempt (claim) of a run, with the run's identity, in claim order."""
+    query = _scoped(
+        select(Run.id, *(getattr(Run, c) for c in _RUN_KEY), Attempt).join(
+            Attempt, Attempt.run_id == Run.id
+        ),
+        experiment,
+        include_unfinished,
+    ).order_by(Run.id, Attempt.number)
+    with db.session(write=False) as session:
+        rows = session.execute(query).all()
+    return [
+        {
+            **dict(zip(_RUN_IDENTITY, identity, strict=True)),
+            **{c: getattr(attempt, c) for c in ATTEMPT_COLUMNS},
+        }
+        for *identity, attempt in rows
+    ]
+
+
 def table_rows(
     db: Database, table: str, experiment: str | None = None, *, include_unfinished: bool = False
 ) -> list[dict[str, Any]]:
@@ -121,6 +157,8 @@ def table_rows(
         return evaluation_rows(db, experiment, include_unfinished=include_unfinished)
     if table == "curves":
         return curve_rows(db, experiment, include_unfinished=include_unfinished)
+    if table == "attempts":
+        return attempt_rows(db, experiment, include_unfinished=include_unfinished)
     raise ValueError(f"table {table!r} is not one of {TABLES}")
 
 
@@ -159,6 +197,9 @@ def run_details(db: Database, run_id: int) -> dict[str, Any]:
         artifacts = session.scalars(
             select(Artifact).where(Artifact.run_id == run_id).order_by(Artifact.kind, Artifact.path)
         ).all()
+        attempts = session.scalars(
+            select(Attempt).where(Attempt.run_id == run_id).order_by(Attempt.number)
+        ).all()
     by_scenario: dict[str, list[Evaluation]] = {}
     for evaluation in evaluations:
         by_scenario.setdefault(evaluation.scenario, []).append(evaluation)
@@ -186,6 +227,7 @@ def run_details(db: Database, run_id: int) -> dict[str, Any]:
             {"kind": a.kind, "path": a.path, "sha256": a.sha256, "size_bytes": a.size_bytes}
             for a in artifacts
         ],
+        "attempts": [{column: getattr(a, column) for column in ATTEMPT_COLUMNS} for a in attempts],
     }
 
 

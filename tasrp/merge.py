@@ -1,10 +1,11 @@
 """Merging one results database into another: the finished runs of device sessions into the
 committed results database (issue 7).
 
-Only runs that are `done` move: their row (provenance, wall time, throughput), curves,
-evaluations, experiment memberships, and their `trajectory` artifacts, whose files are
-copied into `artifact_dir/<config_hash>/` and recorded by a path relative to `artifact_root`
-(the folder `tasrp report` runs from), so the target needs no GPU machine's paths. Final
+Only runs that are `done` move: their row (provenance, wall time, throughput), attempts
+(each claim's worker, commit, device and time), curves, evaluations, experiment
+memberships, and their `trajectory` artifacts, whose files are copied into
+`artifact_dir/<config_hash>/` and recorded by a path relative to `artifact_root` (the
+folder `tasrp report` runs from), so the target needs no GPU machine's paths. Final
 training-state checkpoints are not carried (9 MB each at 1,024 envs, most of it env
 state); a merged run keeps its policy only in the device session's own checkpoint folder.
 
@@ -24,7 +25,15 @@ from sqlalchemy import delete, insert, select
 
 from tasrp.results import file_sha256
 from tasrp.store.database import Database
-from tasrp.store.schema import Artifact, Curve, Evaluation, Experiment, ExperimentRun, Run
+from tasrp.store.schema import (
+    Artifact,
+    Attempt,
+    Curve,
+    Evaluation,
+    Experiment,
+    ExperimentRun,
+    Run,
+)
 
 TRAJECTORY_KIND = "trajectory"
 
@@ -127,6 +136,10 @@ def merge_database(
                 _columns(e, ("id", "run_id"))
                 for e in session.scalars(select(Evaluation).where(Evaluation.run_id == run.id))
             ]
+            attempts = [
+                _columns(a, ("id", "run_id"))
+                for a in session.scalars(select(Attempt).where(Attempt.run_id == run.id))
+            ]
             artifacts = list(
                 session.scalars(
                     select(Artifact).where(
@@ -153,6 +166,8 @@ def merge_database(
                 session.execute(insert(Curve), [c | {"run_id": run_id} for c in curves])
             if evaluations:
                 session.execute(insert(Evaluation), [e | {"run_id": run_id} for e in evaluations])
+            if attempts:
+                session.execute(insert(Attempt), [a | {"run_id": run_id} for a in attempts])
             for artifact, path in copied:
                 row = _columns(artifact, ("id", "run_id")) | {
                     "run_id": run_id,

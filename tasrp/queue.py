@@ -1,7 +1,9 @@
 """The run queue: queuing grids, atomic claims, leases, retries.
 
 A run moves queued -> running -> done, or back to queued after a failure or an expired
-lease until `max_attempts` claims were used, then to failed. A lease belongs to one
+lease until `max_attempts` claims were used, then to failed. Every claim also opens a row
+in `attempts`, closed in the same transaction as the run's change when the attempt ends,
+with its outcome, time, env steps and the worker's provenance. A lease belongs to one
 (worker id, attempt) pair and expires `lease_seconds` after the last heartbeat, measured
 on the database's clock. Claiming reclaims expired leases and takes the oldest queued run
 in one transaction: `BEGIN IMMEDIATE` on SQLite (one writer at a time), `FOR UPDATE SKIP
@@ -20,7 +22,7 @@ from sqlalchemy.orm import Session
 from tasrp.jobs import LeaseLost
 from tasrp.store.clock import db_epoch
 from tasrp.store.database import Database
-from tasrp.store.schema import Experiment, ExperimentRun, Run
+from tasrp.store.schema import Attempt, Experiment, ExperimentRun, Run
 
 if TYPE_CHECKING:
     from tasrp.grid import Grid
@@ -185,7 +187,36 @@ def reclaim_expired(session: Session) -> int:
                 "(no heartbeat: the worker died, hung or lost the database)",
             )
         )
+        _close_attempt(session, run_id, "lost", now)  # its wall time died with the worker
     return len(expired)
+
+
+def _open_attempt(run_id: int) -> ColumnElement[bool]:
+    return (Attempt.run_id == run_id) & Attempt.ended_at.is_(None)
+
+
+def _close_attempt(
+    session: Session,
+    run_id: int,
+    outcome: str,
+    now: Any,
+    wall_time_s: float | None = None,
+    sharing: int = 1,
+) -> None:
+    """End the run's open attempt row (if it has one: runs claimed before schema 0003 do
+    not) with `outcome`, its time and the env steps the run stands at."""
+    env_steps = select(Run.env_steps_done).where(Run.id == run_id).scalar_subquery()
+    session.execute(
+        update(Attempt)
+        .where(_open_attempt(run_id))
+        .values(
+            outcome=outcome,
+            ended_at=now,
+            env_steps_end=env_steps,
+            wall_time_s=wall_time_s,
+            device_time_s=None if wall_time_s is None else wall_time_s / sharing,
+        )
+    )
 
 
 def claim_run(
@@ -222,8 +253,24 @@ def claim_run(
                 started_at=now,
                 finished_at=None,
             )
-            .returning(Run.id, Run.attempts, Run.config_hash, Run.config_json)
+            .returning(
+                Run.id, Run.attempts, Run.config_hash, Run.config_json, Run.env_steps_done
+            )
         ).first()
+        if row is not None:
+            claims = select(func.coalesce(func.max(Attempt.number), 0) + 1).where(
+                Attempt.run_id == row.id
+            )
+            session.execute(
+                insert(Attempt).values(
+                    run_id=row.id,
+                    number=claims.scalar_subquery(),
+                    worker_id=worker_id,
+                    outcome="running",
+                    started_at=now,
+                    env_steps_start=row.env_steps_done,
+                )
+            )
     if row is None:
         return None
     return Lease(
@@ -277,9 +324,25 @@ def assert_owner(session: Session, lease: Lease) -> None:
         raise _lost(lease)
 
 
-def _update_owned(db: Database, lease: Lease, **values: object) -> None:
+@dataclass(frozen=True)
+class _AttemptEnd:
+    outcome: str
+    wall_time_s: float
+    sharing: int
+
+
+def _update_owned(
+    db: Database, lease: Lease, ending: _AttemptEnd | None = None, **values: object
+) -> None:
+    """Update the run row if the lease is still ours (else LeaseLost) and, with `ending`,
+    close its attempt row in the same transaction."""
     with db.session() as session:
         done = session.execute(update(Run).where(_owned(lease)).values(**values)).rowcount
+        if done == 1 and ending is not None:
+            _close_attempt(
+                session, lease.run_id, ending.outcome, db_epoch(), ending.wall_time_s,
+                ending.sharing,
+            )
     if done != 1:
         raise _lost(lease)
 
@@ -330,6 +393,7 @@ def complete_run(db: Database, lease: Lease, wall_time_s: float, sharing: int = 
     _update_owned(
         db,
         lease,
+        _AttemptEnd("done", wall_time_s, sharing),
         status="done",
         finished_at=db_epoch(),
         lease_expires_at=None,
@@ -366,6 +430,8 @@ def fail_run(
                 **_time_spent(wall_time_s, sharing),
             )
         )
+        outcome = "failed" if status == "failed" else "retry"
+        _close_attempt(session, lease.run_id, outcome, db_epoch(), wall_time_s, sharing)
     return status
 
 
@@ -374,6 +440,7 @@ def release_run(db: Database, lease: Lease, wall_time_s: float, sharing: int = 1
     _update_owned(
         db,
         lease,
+        _AttemptEnd("released", wall_time_s, sharing),
         status="queued",
         attempts=Run.attempts - 1,
         lease_expires_at=None,
@@ -391,6 +458,19 @@ def status_counts(db: Database, experiment: int | None = None) -> dict[str, int]
     return {status: counts.get(status, 0) for status in ("queued", "running", "done", "failed")}
 
 
+ATTEMPT_PROVENANCE = ("git_commit", "git_dirty", "python_version", "device_kind", "device_name")
+
+
 def record_provenance(db: Database, lease: Lease, columns: dict[str, object]) -> None:
-    """Store the attempt's reproducibility record (tasrp.provenance) on the run row."""
-    _update_owned(db, lease, **columns)
+    """Store the attempt's reproducibility record (tasrp.provenance) on the run row, and
+    its commit, Python and device (`ATTEMPT_PROVENANCE`) on the open attempt row."""
+    with db.session() as session:
+        done = session.execute(update(Run).where(_owned(lease)).values(**columns)).rowcount
+        if done == 1:
+            session.execute(
+                update(Attempt)
+                .where(_open_attempt(lease.run_id))
+                .values({k: columns[k] for k in ATTEMPT_PROVENANCE if k in columns})
+            )
+    if done != 1:
+        raise _lost(lease)

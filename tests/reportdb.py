@@ -15,6 +15,9 @@ Runs (training layouts `mixed` unless added otherwise):
 | fixture-ablation | tasrp-no-cost | clean | 0 | done | random, blocking, gate |
 | fixture-pending | happo | clean | 0 | queued (partial rows written) | random |
 | fixture-pending | hatrpo | clean | 0 | failed (partial rows written) | random |
+
+mappo seed 1 first has an attempt on another device and commit (`EARLIER_ATTEMPT`),
+released after 30 s, as a run trained over two device commands on two cards.
 """
 
 from __future__ import annotations
@@ -62,6 +65,8 @@ PROVENANCE = {
     ("mappo", "clean", 1): ("fixturecommit1", False, "fixture-gpu x1"),
 }
 DEFAULT_PROVENANCE = ("fixturecommit0", False, "fixture-cpu x1")
+# (algorithm, noise, seed) -> (commit, device, wall time) of an attempt released first
+EARLIER_ATTEMPT = {("mappo", "clean", 1): ("fixturecommit2", "fixture-h200 x1", 30.0)}
 
 
 def grid_text(
@@ -219,6 +224,7 @@ def build_fixture_database(
             scenarios = ("random", "blocking") if algorithm == "mappo" else ALL_SCENARIOS
             if algorithm in ("happo", "hatrpo"):
                 scenarios = ("random",)
+            earlier_wall = _earlier_attempt(db, run_id, key)
             lease = _execute(db, fixture, run_id, key, scenarios, rng, success_shift)
             if algorithm == "happo":  # partial results of an attempt that was given back
                 release_run(db, lease, wall_time_s=5.0)
@@ -229,10 +235,23 @@ def build_fixture_database(
             fixture.trajectories[run_id] = _trajectories(db, lease, key, artifact_dir, rng)
             wall = 600.0 + 60.0 * run_id
             complete_run(db, lease, wall_time_s=wall)
-            fixture.wall_time_s[run_id] = wall
+            fixture.wall_time_s[run_id] = wall + earlier_wall
     finally:
         db.close()
     return fixture
+
+
+def _earlier_attempt(db: Database, run_id: int, key: tuple[str, str, int]) -> float:
+    """Claim, record provenance and release the run once if `EARLIER_ATTEMPT` names it;
+    returns the wall time that attempt spent (0 when none)."""
+    if key not in EARLIER_ATTEMPT:
+        return 0.0
+    commit, device, wall = EARLIER_ATTEMPT[key]
+    lease = claim_run(db, "fixture-worker-h200", run_id=run_id)
+    record_provenance(db, lease, {"git_commit": commit, "git_dirty": False,
+                                  "device_name": device, "device_kind": "gpu"})
+    release_run(db, lease, wall_time_s=wall)
+    return wall
 
 
 def _trajectories(

@@ -140,6 +140,23 @@ def test_export_curves_and_runs(results_db):
     assert table[0]["wall_time_s"] == "12.0"
 
 
+def test_export_and_show_the_attempts_of_runs(results_db):
+    done = json.loads(_invoke("export", "attempts", "--db", str(results_db), "--format",
+                              "json").stdout)
+    assert [(a["run_id"], a["number"], a["worker_id"], a["outcome"]) for a in done] == [
+        (1, 1, "w-a", "done")
+    ]
+    assert (done[0]["wall_time_s"], done[0]["env_steps_start"]) == (12.0, 0)
+    every = _invoke("export", "attempts", "--db", str(results_db), "--include-unfinished")
+    table = list(csv.DictReader(io.StringIO(every.stdout)))
+    assert [(r["run_id"], r["outcome"], r["ended_at"]) for r in table][1][:2] == ("2", "running")
+    assert table[1]["ended_at"] == ""  # still open
+    shown = json.loads(_invoke("runs", "show", "2", "--db", str(results_db), "--json").stdout)
+    assert [(a["number"], a["worker_id"], a["outcome"]) for a in shown["attempts"]] == [
+        (1, "w-b", "running")
+    ]
+
+
 def test_export_of_nothing_still_writes_the_header(tmp_path):
     open_database(tmp_path / "empty.db").close()
     result = _invoke("export", "evaluations", "--db", str(tmp_path / "empty.db"))
@@ -159,10 +176,10 @@ def test_db_upgrade_creates_and_current_reports(tmp_path):
     target = str(tmp_path / "new.db")
     created = _invoke("db", "upgrade", "--db", target, "--json")
     assert created.exit_code == 0, created.output
-    assert json.loads(created.stdout)["revision"] == "0002"
+    assert json.loads(created.stdout)["revision"] == "0003"
     current = _invoke("db", "current", "--db", target, "--json")
     assert json.loads(current.stdout) == {
-        "database": f"sqlite:///{target}", "revision": "0002", "head": "0002"
+        "database": f"sqlite:///{target}", "revision": "0003", "head": "0003"
     }
 
 

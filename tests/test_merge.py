@@ -56,16 +56,21 @@ def test_merge_copies_done_runs_with_their_results_once(source, tmp_path):
     assert first.returncode == 0, first.stderr
     assert "2 run(s) merged" in first.stdout and "0 not done" in first.stdout
     target = project / "registry" / "results.db"
-    for table in ("evaluations", "curves"):
+    for table in ("evaluations", "curves", "attempts"):
         assert counts(target, table) == counts(source / "results.db", table)
         assert all(n > 0 for n in counts(target, table).values())
     with sqlite3.connect(target) as connection:
         paths = [row[0] for row in connection.execute("SELECT path FROM artifacts")]
+        # the worker's attempt carried its provenance through the merge
+        attempts = connection.execute(
+            "SELECT outcome, device_kind, wall_time_s > 0 FROM attempts"
+        ).fetchall()
         members = connection.execute(
             "SELECT e.name, count(*) FROM experiment_runs m JOIN experiments e "
             "ON e.id = m.experiment_id GROUP BY e.name"
         ).fetchall()
     assert members == [("smoke", 2)]
+    assert attempts == [("done", "cpu", 1)] * 2
     assert len(paths) == 6 and all(p.startswith("registry/artifacts/") for p in paths)
     report = load_report_data(f"sqlite:///{target}", artifact_root=project)
     assert len(report.trajectories) == 6 and not report.trajectory_problems

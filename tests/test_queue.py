@@ -17,12 +17,13 @@ from tasrp.queue import (
     experiment_id,
     fail_run,
     heartbeat,
+    record_provenance,
     release_run,
     report_progress,
     status_counts,
 )
 from tasrp.store.database import open_database
-from tasrp.store.schema import Experiment, ExperimentRun, Run
+from tasrp.store.schema import Attempt, Experiment, ExperimentRun, Run
 
 
 def _count(db, table) -> int:
@@ -33,6 +34,12 @@ def _count(db, table) -> int:
 def _run(db, run_id: int) -> Run:
     with db.session(write=False) as session:
         return session.get(Run, run_id)
+
+
+def _attempts(db, run_id: int) -> list[Attempt]:
+    with db.session(write=False) as session:
+        query = select(Attempt).where(Attempt.run_id == run_id).order_by(Attempt.number)
+        return list(session.scalars(query))
 
 
 def test_queuing_a_grid_twice_adds_no_rows(db):
@@ -201,6 +208,67 @@ def test_device_time_divides_each_attempts_wall_time_by_the_runs_sharing_the_dev
     assert (_run(db, 2).wall_time_s, _run(db, 2).device_time_s) == (5.0, None)
     with pytest.raises(ValueError, match="sharing the device"):
         complete_run(db, claim_run(db, "w"), 1.0, sharing=0)
+
+
+def _device(name: str, commit: str) -> dict[str, object]:
+    return {"git_commit": commit, "git_dirty": False, "python_version": "3.12.3",
+            "device_kind": "gpu", "device_name": name, "package_versions": {"jax": "0.11.2"}}
+
+
+def test_every_claim_leaves_an_attempt_row_with_its_own_provenance_and_time(db):
+    # A run trained over three device commands on two cards: each claim is a row.
+    enqueue_grid(db, tiny_grid(seeds="[0]", max_attempts=2))
+    first = claim_run(db, "h200-w0")
+    record_provenance(db, first, _device("NVIDIA H200 x1", "aaa1111"))
+    report_progress(db, first, 400, 1152, 10.0)
+    (open_attempt,) = _attempts(db, 1)
+    assert (open_attempt.outcome, open_attempt.ended_at, open_attempt.env_steps_start) == (
+        "running", None, 0,
+    )
+    release_run(db, first, 6.0, sharing=3)
+    second = claim_run(db, "h200-w1")
+    report_progress(db, second, 800, 1152, 10.0)
+    fail_run(db, second, "RuntimeError: boom", 4.0)
+    third = claim_run(db, "h100-w0")
+    record_provenance(db, third, _device("NVIDIA H100 80GB HBM3 x1", "bbb2222"))
+    report_progress(db, third, 1152, 1152, 10.0)
+    complete_run(db, third, 2.0, sharing=2)
+    rows = _attempts(db, 1)
+    assert [(a.number, a.worker_id, a.outcome) for a in rows] == [
+        (1, "h200-w0", "released"), (2, "h200-w1", "retry"), (3, "h100-w0", "done"),
+    ]
+    assert [(a.env_steps_start, a.env_steps_end) for a in rows] == [(0, 400), (400, 800),
+                                                                   (800, 1152)]
+    assert [(a.wall_time_s, a.device_time_s) for a in rows] == [
+        (6.0, pytest.approx(2.0)), (4.0, 4.0), (2.0, 1.0),
+    ]
+    assert [(a.device_name, a.git_commit) for a in rows] == [
+        ("NVIDIA H200 x1", "aaa1111"), (None, None), ("NVIDIA H100 80GB HBM3 x1", "bbb2222"),
+    ]
+    assert all(a.ended_at >= a.started_at for a in rows)
+    run = _run(db, 1)  # the run row keeps the latest attempt's provenance and the sums
+    assert (run.device_name, run.attempts, run.wall_time_s) == (
+        "NVIDIA H100 80GB HBM3 x1", 2, 12.0,
+    )
+    assert sum(a.device_time_s for a in rows) == pytest.approx(run.device_time_s)
+
+
+def test_a_failed_run_and_an_expired_lease_close_their_attempts(db):
+    enqueue_grid(db, tiny_grid(seeds="[0, 1]", max_attempts=1))
+    fail_run(db, claim_run(db, "w", run_id=1), "bad config", 1.0, permanent=True)
+    assert [a.outcome for a in _attempts(db, 1)] == ["failed"]
+    stale = claim_run(db, "w1", run_id=2, lease_seconds=0.2)
+    time.sleep(0.3)
+    assert claim_run(db, "w2") is None  # reclaims run 2 (attempts used up: failed)
+    (lost,) = _attempts(db, 2)
+    assert (lost.outcome, lost.wall_time_s, lost.device_time_s) == ("lost", None, None)
+    assert lost.ended_at is not None and lost.env_steps_end == 0
+    with pytest.raises(LeaseLost):  # the late worker can neither write nor reopen it
+        complete_run(db, stale, 1.0)
+    assert [a.outcome for a in _attempts(db, 2)] == ["lost"]
+    with pytest.raises(LeaseLost):
+        record_provenance(db, stale, _device("cpu", "ccc3333"))
+    assert _attempts(db, 2)[0].device_name is None
 
 
 def test_stored_errors_never_hold_the_database_password(db):

@@ -92,6 +92,12 @@ def test_runs_frame_lists_every_run_with_its_status_and_provenance(fixture_db, d
     assert (mappo["git_commit"], bool(mappo["git_dirty"]), mappo["device_name"]) == (
         "fixturecommit1", True, "fixture-gpu x1")
     assert mappo["experiments"] == "fixture-main"
+    assert (mappo["commits"], mappo["devices"]) == ("fixturecommit1 (dirty)", "fixture-gpu x1")
+    # seed 1 trained on two cards over two attempts: the latest in device_name, both listed
+    two_cards = runs.loc[fixture_db.run_id("mappo", seed=1)]
+    assert two_cards["device_name"] == "fixture-gpu x1"
+    assert two_cards["devices"] == "fixture-h200 x1; fixture-gpu x1"
+    assert two_cards["commits"] == "fixturecommit2; fixturecommit1"
     assert mappo["spec_paths"] == "fixture-main.yaml"
     for run_id, wall in fixture_db.wall_time_s.items():
         assert runs.loc[run_id, "wall_time_s"] == wall
@@ -284,6 +290,8 @@ def test_table8_times_come_from_done_runs_only(report, fixture_db):
     throughput = statistics.mean(fixture_db.throughput[i] for i in seeds)
     assert rows["tasrp"]["ours_env_steps_per_s"] == f"{throughput:.0f}"
     assert rows["tasrp"]["ours_env_steps"] == "1152"
+    assert rows["tasrp"]["devices"] == "fixture-cpu x1"
+    assert rows["mappo"]["devices"] == "fixture-gpu x1, fixture-h200 x1"  # every attempt's
     assert rows["happo"]["ours_hours"] == "MISSING"  # queued, with 5 s of a given-back attempt
     assert rows["hatrpo"]["ours_hours"] == "MISSING"  # failed
 

@@ -26,15 +26,17 @@ from tasrp.store.database import (
 )
 from tasrp.store.schema import Base
 
-TABLES = {"experiments", "experiment_runs", "runs", "curves", "evaluations", "artifacts"}
+TABLES = {
+    "experiments", "experiment_runs", "runs", "curves", "evaluations", "artifacts", "attempts",
+}
 
 
 def _tables(engine) -> set[str]:
     return set(inspect(engine).get_table_names()) - {"alembic_version"}
 
 
-def test_the_shipped_revisions_end_at_the_device_time_column():
-    assert head_revision() == "0002"
+def test_the_shipped_revisions_end_at_the_attempts_table():
+    assert head_revision() == "0003"
 
 
 def test_empty_database_is_upgraded_to_head_on_open(db):
@@ -88,6 +90,31 @@ def test_device_time_is_unknown_for_runs_that_already_spent_time(db_target):
         assert [tuple(r) for r in rows] == [(0, 0.0), (1, None)]
     downgrade_schema(engine, "0001")
     assert "device_time_s" not in {c["name"] for c in inspect(engine).get_columns("runs")}
+    engine.dispose()
+
+
+def test_runs_from_before_the_attempts_table_keep_their_rows_and_get_no_attempts(db_target):
+    """0003: a database at 0002 with a trained run gains an empty `attempts` table (earlier
+    attempts were never recorded) and loses only that table on the way back."""
+    engine = create_database_engine(database_url(db_target))
+    upgrade_schema(engine, "0002")
+    with engine.begin() as connection:
+        connection.execute(
+            text(
+                "INSERT INTO runs (config_hash, config_json, algorithm, scenario, noise, seed, "
+                "total_env_steps, created_at, wall_time_s, device_name) VALUES ('h', '{}', "
+                "'mappo', 'mixed', 'clean', 0, 1152, 0, 793.9, 'NVIDIA H200 x1')"
+            )
+        )
+    upgrade_schema(engine, "head")
+    with engine.connect() as connection:
+        assert connection.execute(text("SELECT count(*) FROM attempts")).scalar() == 0
+        run = connection.execute(text("SELECT wall_time_s, device_name FROM runs")).one()
+        assert tuple(run) == (793.9, "NVIDIA H200 x1")
+    downgrade_schema(engine, "0002")
+    assert "attempts" not in _tables(engine)
+    with engine.connect() as connection:
+        assert connection.execute(text("SELECT count(*) FROM runs")).scalar() == 1
     engine.dispose()
 
 

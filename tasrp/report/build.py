@@ -236,20 +236,12 @@ def _runs_for(data: ReportData, run_ids: Sequence[Any]) -> pd.DataFrame:
     return runs[runs["run_id"].astype(str).isin(wanted)]
 
 
-def commit_labels(runs: pd.DataFrame) -> list[str]:
-    """Each git commit of `runs`, marked `(dirty)` when any of its runs had local changes."""
-    labels = []
-    for commit, group in runs.dropna(subset=["git_commit"]).groupby("git_commit"):
-        dirty = bool(group["git_dirty"].fillna(False).astype(bool).any())
-        labels.append(f"{commit} (dirty)" if dirty else str(commit))
-    return sorted(labels)
-
-
 def _provenance(runs: pd.DataFrame) -> dict[str, list[str]]:
+    """Runs, and the commits (marked `(dirty)`) and devices of every one of their attempts."""
     return {
         "runs": [str(r) for r in sorted(runs["run_id"])],
-        "commits": commit_labels(runs),
-        "devices": sorted(str(d) for d in runs["device_name"].dropna().unique()),
+        "commits": list(tb.listed_values(runs, "commits", "git_commit")),
+        "devices": list(tb.listed_values(runs, "devices", "device_name")),
     }
 
 

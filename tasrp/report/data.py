@@ -8,9 +8,11 @@ store (`tasrp.store.open_database`), read-only and without migrating it.
 Frames (one row per ...):
 
 - runs (run): `run_id, algorithm, scenario` (training layout distribution), `noise, seed,
-  status, git_commit, git_dirty, device_name, wall_time_s, device_time_s` (NaN where not
-  recorded), `throughput` (the store's `steps_per_second`), `env_steps_done,
-  total_env_steps, num_envs` (from the config), `config_hash, error, experiments` (names,
+  status, git_commit, git_dirty, device_name` (the latest attempt's), `commits, devices`
+  (every attempt's, in claim order, `; `-joined; a commit marked ` (dirty)` where that
+  attempt had local changes), `wall_time_s, device_time_s` (NaN where not recorded),
+  `throughput` (the store's `steps_per_second`), `env_steps_done, total_env_steps,
+  num_envs` (from the config), `config_hash, error, experiments` (names,
   comma-separated), `spec_paths` (their grid files), `cell_config` (the config's
   canonical JSON without its seed: runs pooled as the seeds of one cell must share it,
   `check_one_config_per_cell`);
@@ -39,9 +41,18 @@ from sqlalchemy import select
 from tasrp.config import VALIDATION_SCENARIOS
 from tasrp.env.params import EnvParams
 from tasrp.report.figures import LayoutView, TrajectoryView
+from tasrp.report.tables import ATTEMPT_LIST_SEPARATOR
 from tasrp.results import file_sha256
 from tasrp.store.database import Database, open_database
-from tasrp.store.schema import Artifact, Curve, Evaluation, Experiment, ExperimentRun, Run
+from tasrp.store.schema import (
+    Artifact,
+    Attempt,
+    Curve,
+    Evaluation,
+    Experiment,
+    ExperimentRun,
+    Run,
+)
 
 DONE = "done"
 TRAJECTORY_KIND = "trajectory"
@@ -54,8 +65,8 @@ TRAJECTORY_FORMAT = "tasrp-trajectory-v1"  # tasrp.evaluate.TRAJECTORY_FORMAT
 
 RUN_FRAME_COLUMNS = (
     "run_id", "algorithm", "scenario", "noise", "seed", "status", "git_commit", "git_dirty",
-    "device_name", "wall_time_s", "device_time_s", "throughput", "env_steps_done",
-    "total_env_steps",
+    "device_name", "commits", "devices", "wall_time_s", "device_time_s", "throughput",
+    "env_steps_done", "total_env_steps",
     "num_envs", "config_hash", "error", "experiments", "spec_paths", "cell_config",
 )
 EVALUATION_METRICS = (
@@ -188,9 +199,18 @@ def read_runs(db: Database) -> pd.DataFrame:
     membership = select(ExperimentRun.run_id, Experiment.name, Experiment.spec_path).join(
         Experiment, Experiment.id == ExperimentRun.experiment_id
     )
+    attempt_columns = (Attempt.run_id, Attempt.git_commit, Attempt.git_dirty, Attempt.device_name)
     with db.session(write=False) as session:
         runs = session.scalars(select(Run).order_by(Run.id)).all()
         members = session.execute(membership.order_by(Experiment.name)).all()
+        attempts = session.execute(
+            select(*attempt_columns).order_by(Attempt.run_id, Attempt.number)
+        ).all()
+    commits: dict[int, list[str | None]] = {}
+    devices: dict[int, list[str | None]] = {}
+    for run_id, commit, dirty, device in attempts:
+        commits.setdefault(run_id, []).append(_commit_label(commit, dirty))
+        devices.setdefault(run_id, []).append(device)
     names: dict[int, list[str]] = {}
     specs: dict[int, list[str]] = {}
     for run_id, name, spec_path in members:
@@ -208,6 +228,12 @@ def read_runs(db: Database) -> pd.DataFrame:
             "git_commit": run.git_commit,
             "git_dirty": run.git_dirty,
             "device_name": run.device_name,
+            # The run row's own (latest) values close the lists: runs claimed before
+            # schema 0003 have no attempt rows, or fewer than their attempts.
+            "commits": _joined(
+                [*commits.get(run.id, []), _commit_label(run.git_commit, run.git_dirty)]
+            ),
+            "devices": _joined([*devices.get(run.id, []), run.device_name]),
             "wall_time_s": float(run.wall_time_s),
             "device_time_s": np.nan if run.device_time_s is None else run.device_time_s,
             "throughput": np.nan if run.steps_per_second is None else run.steps_per_second,
@@ -223,6 +249,16 @@ def read_runs(db: Database) -> pd.DataFrame:
         for run in runs
     ]
     return pd.DataFrame(rows, columns=list(RUN_FRAME_COLUMNS))
+
+
+def _commit_label(commit: str | None, dirty: bool | None) -> str | None:
+    return None if commit is None else f"{commit} (dirty)" if dirty else commit
+
+
+def _joined(values: Sequence[str | None]) -> str | None:
+    """Distinct non-empty values in first-seen order, `; `-joined (None when none)."""
+    kept = list(dict.fromkeys(v for v in values if v))
+    return ATTEMPT_LIST_SEPARATOR.join(kept) if kept else None
 
 
 def read_evaluations(db: Database) -> pd.DataFrame:

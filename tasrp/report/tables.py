@@ -6,7 +6,9 @@ Inputs (long formats; see docs/reports.md):
   `run_id, algorithm, noise, seed, scenario, round` and the metric columns
   `success_rate, obstacle_crash_rate, boundary_crash_rate, inter_uav_collisions`;
 - runs: one row per run with `run_id, algorithm, scenario` (the *training* layout
-  distribution), `noise, seed, git_commit, device_name, wall_time_s, throughput`.
+  distribution), `noise, seed, git_commit, device_name, wall_time_s, throughput`; where
+  present, `commits` and `devices` (every attempt's, `; `-joined) name the provenance
+  instead of the latest attempt's `git_commit` and `device_name`.
 
 Every table enumerates the paper's full grid of cells. A cell without data is never
 filled in: its `ours` says MISSING and the table lists which algorithm / scenario /
@@ -83,6 +85,25 @@ class MissingCell:
         return f"{MISSING}: {' '.join(where)} ({self.reason}); fill with {self.grid}"
 
 
+ATTEMPT_LIST_SEPARATOR = "; "
+
+
+def listed_values(runs: pd.DataFrame, listed: str, single: str) -> tuple[str, ...]:
+    """The distinct values of `runs[listed]` (every attempt's, `ATTEMPT_LIST_SEPARATOR`-
+    joined: the `devices` and `commits` columns read from the database) or, in a frame
+    without that column, of `runs[single]` (the latest attempt's), sorted."""
+    if listed in runs.columns:
+        values = {
+            value
+            for cell in runs[listed].dropna()
+            for value in str(cell).split(ATTEMPT_LIST_SEPARATOR)
+            if value
+        }
+    else:
+        values = {str(value) for value in runs[single].dropna().unique()}
+    return tuple(sorted(values))
+
+
 @dataclass(frozen=True)
 class Provenance:
     """The runs behind a table, the commits they were built from and the devices used."""
@@ -96,8 +117,8 @@ class Provenance:
         used = runs[runs["run_id"].isin(list(run_ids))]
         return cls(
             run_ids=tuple(sorted(str(r) for r in used["run_id"].unique())),
-            commits=tuple(sorted(str(c) for c in used["git_commit"].dropna().unique())),
-            devices=tuple(sorted(str(d) for d in used["device_name"].dropna().unique())),
+            commits=listed_values(used, "commits", "git_commit"),
+            devices=listed_values(used, "devices", "device_name"),
         )
 
     def to_dict(self) -> dict[str, list[str]]:
@@ -713,7 +734,7 @@ def build_table8(runs: pd.DataFrame, training_scenario: str | None = None) -> Re
                     paper.loc[algorithm, "hours"] / paper.loc["mappo", "hours"], 3
                 ),
                 "n_runs": len(mine),
-                "devices": ", ".join(sorted(mine["device_name"].dropna().astype(str).unique())),
+                "devices": ", ".join(listed_values(mine, "devices", "device_name")),
                 "missing": "" if gap is None else gap.describe(),
                 "ours_hours_value": ours_hours,
                 "ours_env_steps_per_s_value": throughput.get(algorithm, math.nan),

@@ -101,7 +101,8 @@ class Run(Base):
     finished_at: Mapped[float | None] = mapped_column(Double)
     error: Mapped[str | None] = mapped_column(Text)
 
-    # Reproducibility, captured by the worker of the latest attempt.
+    # Reproducibility, captured by the worker of the latest attempt (every attempt's in
+    # `attempts`, from schema 0003 on).
     git_commit: Mapped[str | None] = mapped_column(String(64))
     git_dirty: Mapped[bool | None] = mapped_column(Boolean)
     package_versions: Mapped[dict[str, Any] | None] = mapped_column(JSON)
@@ -117,6 +118,47 @@ class Run(Base):
     env_steps_done: Mapped[int] = mapped_column(BigInteger, default=0, server_default="0")
     steps_per_second: Mapped[float | None] = mapped_column(Double)
     progress_at: Mapped[float | None] = mapped_column(Double)
+
+
+ATTEMPT_OUTCOMES = ("running", "done", "released", "retry", "failed", "lost")
+
+
+class Attempt(Base):
+    """One claim of a run, from claim to its end: who ran it, where, on which commit, for how
+    long and how far. A run trained over several device commands (each stops, checkpoints
+    and releases it) has one row per command, so its provenance is not only the last one's.
+
+    `number` counts the run's claims from 1 (a released attempt is not counted in
+    `runs.attempts`, but has its row). `outcome` is `running` until the attempt ends:
+    `done`, `released` (stopped and put back), `retry` (failed, queued again), `failed`, or
+    `lost` (its lease expired; wall time unknown).
+    """
+
+    __tablename__ = "attempts"
+    __table_args__ = (
+        UniqueConstraint("run_id", "number"),
+        CheckConstraint(
+            "outcome IN ('running', 'done', 'released', 'retry', 'failed', 'lost')",
+            name="outcome",
+        ),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), index=True)
+    number: Mapped[int] = mapped_column(Integer)
+    worker_id: Mapped[str] = mapped_column(String(200))
+    outcome: Mapped[str] = mapped_column(String(10), default="running")
+    started_at: Mapped[float] = mapped_column(Double)
+    ended_at: Mapped[float | None] = mapped_column(Double)
+    env_steps_start: Mapped[int] = mapped_column(BigInteger)
+    env_steps_end: Mapped[int | None] = mapped_column(BigInteger)
+    wall_time_s: Mapped[float | None] = mapped_column(Double)
+    device_time_s: Mapped[float | None] = mapped_column(Double)
+    git_commit: Mapped[str | None] = mapped_column(String(64))
+    git_dirty: Mapped[bool | None] = mapped_column(Boolean)
+    python_version: Mapped[str | None] = mapped_column(String(40))
+    device_kind: Mapped[str | None] = mapped_column(String(20))
+    device_name: Mapped[str | None] = mapped_column(String(200))
 
 
 class Curve(Base):
