@@ -12,6 +12,7 @@ LOCKED` on PostgreSQL (concurrent claimers skip each other's rows).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -324,27 +325,29 @@ def assert_owner(session: Session, lease: Lease) -> None:
         raise _lost(lease)
 
 
-@dataclass(frozen=True)
-class _AttemptEnd:
-    outcome: str
-    wall_time_s: float
-    sharing: int
-
-
 def _update_owned(
-    db: Database, lease: Lease, ending: _AttemptEnd | None = None, **values: object
+    db: Database,
+    lease: Lease,
+    then: Callable[[Session], object] | None = None,
+    **values: object,
 ) -> None:
-    """Update the run row if the lease is still ours (else LeaseLost) and, with `ending`,
-    close its attempt row in the same transaction."""
+    """Update the run row if the lease is still ours (else LeaseLost) and then, in the same
+    transaction, `then(session)` (the attempt row's share of the change)."""
     with db.session() as session:
         done = session.execute(update(Run).where(_owned(lease)).values(**values)).rowcount
-        if done == 1 and ending is not None:
-            _close_attempt(
-                session, lease.run_id, ending.outcome, db_epoch(), ending.wall_time_s,
-                ending.sharing,
-            )
+        if done == 1 and then is not None:
+            then(session)
     if done != 1:
         raise _lost(lease)
+
+
+def _ending(
+    lease: Lease, outcome: str, wall_time_s: float, sharing: int
+) -> Callable[[Session], None]:
+    def close(session: Session) -> None:
+        _close_attempt(session, lease.run_id, outcome, db_epoch(), wall_time_s, sharing)
+
+    return close
 
 
 def heartbeat(db: Database, lease: Lease, lease_seconds: float = DEFAULT_LEASE_SECONDS) -> None:
@@ -393,7 +396,7 @@ def complete_run(db: Database, lease: Lease, wall_time_s: float, sharing: int = 
     _update_owned(
         db,
         lease,
-        _AttemptEnd("done", wall_time_s, sharing),
+        _ending(lease, "done", wall_time_s, sharing),
         status="done",
         finished_at=db_epoch(),
         lease_expires_at=None,
@@ -440,7 +443,7 @@ def release_run(db: Database, lease: Lease, wall_time_s: float, sharing: int = 1
     _update_owned(
         db,
         lease,
-        _AttemptEnd("released", wall_time_s, sharing),
+        _ending(lease, "released", wall_time_s, sharing),
         status="queued",
         attempts=Run.attempts - 1,
         lease_expires_at=None,
@@ -464,13 +467,12 @@ ATTEMPT_PROVENANCE = ("git_commit", "git_dirty", "python_version", "device_kind"
 def record_provenance(db: Database, lease: Lease, columns: dict[str, object]) -> None:
     """Store the attempt's reproducibility record (tasrp.provenance) on the run row, and
     its commit, Python and device (`ATTEMPT_PROVENANCE`) on the open attempt row."""
-    with db.session() as session:
-        done = session.execute(update(Run).where(_owned(lease)).values(**columns)).rowcount
-        if done == 1:
-            session.execute(
-                update(Attempt)
-                .where(_open_attempt(lease.run_id))
-                .values({k: columns[k] for k in ATTEMPT_PROVENANCE if k in columns})
-            )
-    if done != 1:
-        raise _lost(lease)
+    on_attempt = {k: columns[k] for k in ATTEMPT_PROVENANCE if k in columns}
+    _update_owned(
+        db,
+        lease,
+        lambda session: session.execute(
+            update(Attempt).where(_open_attempt(lease.run_id)).values(on_attempt)
+        ),
+        **columns,
+    )
