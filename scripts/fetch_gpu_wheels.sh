@@ -5,9 +5,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
+# mujoco declares pyopengl (3.2 MB) but only its EGL / OSMesa renderers import it: the env,
+# training and the smoke grid ran without it (Python 3.12, jax 0.11.2, CPU, 2026-12-15),
+# and the 64 MiB a device command carries is shared with the grid's state.
 WHEELS=(
   brax==0.14.2 mujoco==4.0.1 mujoco-core==4.0.1 mujoco-mjx==3.17.0
-  trimesh jaxopt ml-collections tensorboardx glfw pyopengl
+  trimesh jaxopt ml-collections tensorboardx glfw
   sqlalchemy==2.1.10 greenlet alembic mako
   pydantic==2.14.4 pydantic-core==2.50.5 annotated-types typing-inspection typing-extensions
 )
