@@ -85,6 +85,33 @@ def run_rows(
     return [{column: getattr(run, column) for column in RUN_COLUMNS} for run in runs]
 
 
+def _rows_with_identity(
+    db: Database,
+    model: type[Evaluation] | type[Attempt],
+    columns: tuple[str, ...],
+    order: tuple[Any, ...],
+    experiment: str | None,
+    include_unfinished: bool,
+) -> list[dict[str, Any]]:
+    """One dict per row of `model` (joined to its run): the run's identity, then `columns`."""
+    query = _scoped(
+        select(Run.id, *(getattr(Run, c) for c in _RUN_KEY), model).join(
+            model, model.run_id == Run.id
+        ),
+        experiment,
+        include_unfinished,
+    ).order_by(Run.id, *order)
+    with db.session(write=False) as session:
+        rows = session.execute(query).all()
+    return [
+        {
+            **dict(zip(_RUN_IDENTITY, identity, strict=True)),
+            **{c: getattr(row, c) for c in columns},
+        }
+        for *identity, row in rows
+    ]
+
+
 def evaluation_rows(
     db: Database, experiment: str | None = None, *, include_unfinished: bool = False
 ) -> list[dict[str, Any]]:
@@ -92,22 +119,10 @@ def evaluation_rows(
 
     The training layout is `train_scenario`; `scenario` is the validation scenario.
     """
-    query = _scoped(
-        select(Run.id, *(getattr(Run, c) for c in _RUN_KEY), Evaluation).join(
-            Evaluation, Evaluation.run_id == Run.id
-        ),
-        experiment,
-        include_unfinished,
-    ).order_by(Run.id, Evaluation.scenario, Evaluation.round)
-    with db.session(write=False) as session:
-        rows = session.execute(query).all()
-    return [
-        {
-            **dict(zip(_RUN_IDENTITY, identity, strict=True)),
-            **{c: getattr(evaluation, c) for c in EVALUATION_COLUMNS},
-        }
-        for *identity, evaluation in rows
-    ]
+    order = (Evaluation.scenario, Evaluation.round)
+    return _rows_with_identity(
+        db, Evaluation, EVALUATION_COLUMNS, order, experiment, include_unfinished
+    )
 
 
 def curve_rows(
@@ -129,22 +144,9 @@ def attempt_rows(
     db: Database, experiment: str | None = None, *, include_unfinished: bool = False
 ) -> list[dict[str, Any]]:
     """One dict per attempt (claim) of a run, with the run's identity, in claim order."""
-    query = _scoped(
-        select(Run.id, *(getattr(Run, c) for c in _RUN_KEY), Attempt).join(
-            Attempt, Attempt.run_id == Run.id
-        ),
-        experiment,
-        include_unfinished,
-    ).order_by(Run.id, Attempt.number)
-    with db.session(write=False) as session:
-        rows = session.execute(query).all()
-    return [
-        {
-            **dict(zip(_RUN_IDENTITY, identity, strict=True)),
-            **{c: getattr(attempt, c) for c in ATTEMPT_COLUMNS},
-        }
-        for *identity, attempt in rows
-    ]
+    return _rows_with_identity(
+        db, Attempt, ATTEMPT_COLUMNS, (Attempt.number,), experiment, include_unfinished
+    )
 
 
 def table_rows(
