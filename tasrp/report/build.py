@@ -151,8 +151,9 @@ def build_report(
     built = datetime.now(UTC).isoformat(timespec="seconds")
     written: list[Path] = []
     items: dict[str, dict[str, Any]] = {}
+    built_tables: dict[str, tb.ReportTable] = {}
     for request in table_names:
-        table = build_table(request, used, options)
+        table = build_table(request, used, options, built_tables)
         paths = list(tb.write_table(table, out, table.name).values())
         items[table.name] = _table_item(request, table, used, paths, data.database, built, scenario)
         written += paths
@@ -168,8 +169,19 @@ def build_report(
     return written
 
 
-def build_table(request: str, data: ReportData, options: BuildOptions) -> tb.ReportTable:
-    """One table (a TABLE_NAMES key) from data already restricted to one training scenario."""
+def build_table(
+    request: str,
+    data: ReportData,
+    options: BuildOptions,
+    built: dict[str, tb.ReportTable] | None = None,
+) -> tb.ReportTable:
+    """One table (a TABLE_NAMES key) from data already restricted to one training scenario.
+
+    `built` (by output name) holds the tables already built from the same data and
+    options, and receives this one: the claims reuse the tables they read (`--all` builds
+    Tables 6, 8, 9 and 10 before them) instead of building them again.
+    """
+    built = {} if built is None else built
     evaluations = builder_evaluations(data.evaluations)
     runs = data.done_runs
     scenario = options.training_scenario
@@ -182,10 +194,16 @@ def build_table(request: str, data: ReportData, options: BuildOptions) -> tb.Rep
         "noise": lambda: tb.build_table9(evaluations, runs, scenario, **boot),
         "ablation": lambda: tb.build_table10(evaluations, runs, scenario, **boot),
         "claims": lambda: cl.build_claims(
-            {name: builders[TABLE_REQUESTS[name]]() for name in cl.TABLES_USED}
+            {name: table_named(name) for name in cl.TABLES_USED}
         ),
     }
-    return builders[request]()
+
+    def table_named(name: str) -> tb.ReportTable:
+        if name not in built:
+            built[name] = builders[TABLE_REQUESTS[name]]()
+        return built[name]
+
+    return table_named(TABLE_NAMES[request])
 
 
 def build_figure(request: str, data: ReportData, options: BuildOptions) -> fg.ReportFigure:
