@@ -9,8 +9,8 @@ The verdict compares the paper-style cell values (rates: the mean over every eva
 round of a cell's runs). Where a cell has several training seeds, `seeds` says whether
 the comparison also holds between the 95 % stratified-bootstrap CIs of the per-seed IQMs
 (`separated`: the intervals do not overlap in the claimed direction in any scenario).
-The criteria, and the thresholds where the paper's wording is qualitative ("collapses",
-"moderate"), are documented in docs/reports.md "Claims".
+The criteria, and the threshold where the paper's wording is qualitative ("collapses"),
+are documented in docs/reports.md "Claims".
 """
 
 from __future__ import annotations
@@ -121,31 +121,26 @@ def _best_text(values: pd.DataFrame, who: str, rivals: Sequence[str], higher: bo
 
 
 def best_in_every_scenario(
-    table_name: str, metric: str, higher_is_better: bool, algorithms: Sequence[str]
+    metric: str, higher_is_better: bool
 ) -> Callable[[dict[str, ReportTable]], Finding]:
-    """TASRP's cell beats every other algorithm's in each of the three scenarios."""
+    """Table 6: TASRP's cell beats every other main method's in each of the three scenarios."""
+    algorithms = pv.MAIN_ALGORITHMS
     who, rivals = algorithms[0], list(algorithms[1:])
 
     def check(tables: dict[str, ReportTable]) -> Finding:
-        table = tables[table_name]
+        table = tables["table6"]
         ours = _scenario_values(table.frame, metric, algorithms, "ours_value")
         if ours.isna().to_numpy().any():
             return _not_measured(table, algorithms, "clean")
-        paper_column = "paper_mean" if "paper_mean" in table.frame else "paper_value"
-        paper = _scenario_values(table.frame, metric, algorithms, paper_column)
+        paper = _scenario_values(table.frame, metric, algorithms, "paper_mean")
         holds = all(
             _beats(row[who], row[r], higher_is_better) for _, row in ours.iterrows() for r in rivals
-        )
-        seeds = (
-            _seed_separation(table.frame, metric, who, rivals, higher_is_better)
-            if "ours_iqm_low" in table.frame
-            else "n/a"
         )
         return Finding(
             HOLDS if holds else FAILS,
             _best_text(ours, who, rivals, higher_is_better),
             _best_text(paper, who, rivals, higher_is_better),
-            seeds,
+            _seed_separation(table.frame, metric, who, rivals, higher_is_better),
         )
 
     return check
@@ -317,13 +312,13 @@ CLAIMS: tuple[Claim, ...] = (
         "main-success", "Table 6 (sec. 5.2)",
         "TASRP has the highest task success rate in all three scenarios.",
         "TASRP's success rate above every other main method's in each scenario",
-        best_in_every_scenario("table6", "success_rate", True, pv.MAIN_ALGORITHMS),
+        best_in_every_scenario("success_rate", True),
     ),
     Claim(
         "main-obstacle", "Table 6 (sec. 5.2)",
         "TASRP has the lowest obstacle crash rate in all three scenarios.",
         "TASRP's obstacle crash rate below every other main method's in each scenario",
-        best_in_every_scenario("table6", "obstacle_crash_rate", False, pv.MAIN_ALGORITHMS),
+        best_in_every_scenario("obstacle_crash_rate", False),
     ),
     Claim(
         "noise-degradation", "Table 9 (sec. 5.3)",
