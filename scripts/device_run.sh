@@ -4,7 +4,7 @@
 # stops them (each checkpoints its run and puts it back in the queue) and packs the state
 # into $OUT. Runs continue exactly where they stopped in the next command.
 #
-#   device run, carrying .whl and .device_state:
+#   device run, carrying .whl (the state in .device_state/ is tracked and travels with the tree):
 #     TASRP_COMMIT=<sha> bash scripts/gpu.sh bash scripts/device_run.sh experiments/paper-main.yaml 380 [WORKERS [SEED_GROUP [STATE]]]
 #   then here:
 #     bash scripts/device_collect.sh <files_at>
