@@ -35,6 +35,7 @@ from tasrp.train import (
     Trainer,
     TrainingDivergedError,
     TrainState,
+    checkpoint_view,
     load_checkpoint,
     save_checkpoint,
     seed_key,
@@ -205,7 +206,7 @@ def _train_members(
     def save(state: TrainState, which: list[int]) -> None:
         parts = Trainer.seed_states(state) if vmapped else [state]
         for j in which:
-            save_checkpoint(checkpoint_path(contexts[j].checkpoint_dir), parts[j])
+            save_checkpoint(checkpoint_path(contexts[j].checkpoint_dir), checkpoint_view(parts[j]))
 
     steps = trainer.steps_per_iteration
     total_iterations = trainer.num_iterations

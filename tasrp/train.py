@@ -9,7 +9,7 @@ run as one vmapped program (`init_seeds` / `run_chunk_seeds`), results kept per 
     trainer = Trainer(config)
     state = trainer.init(seed_key(config.seed))
     state, metrics = trainer.run_chunk(state, 50)      # raises TrainingDivergedError on NaN/Inf
-    save_checkpoint("run.ckpt", state)
+    save_checkpoint("run.ckpt", checkpoint_view(state))
     state = load_checkpoint("run.ckpt", trainer.state_template())
     mean_action = trainer.policy_apply(trainer.policy_params(state), obs)   # [..., 2, 4]
 
@@ -48,6 +48,7 @@ __all__ = [
     "TrainState",
     "Trainer",
     "TrainingDivergedError",
+    "checkpoint_view",
     "curve_rows",
     "load_checkpoint",
     "load_policy",
@@ -108,6 +109,15 @@ def make_env_for(config: RunConfig) -> Any:
     from tasrp.env import PursuitEnv
 
     return PursuitEnv(config.env)
+
+
+def checkpoint_view(state: TrainState) -> TrainState:
+    """`state` as a checkpoint keeps it: the physics the next step recomputes is zeroed
+    (`tasrp.env.pursuit.forget_recomputed_physics`), so the file compresses better and a
+    run resumed from it continues exactly as `state` would. Works on seed-stacked states."""
+    from tasrp.env.pursuit import forget_recomputed_physics
+
+    return state.replace(env_state=forget_recomputed_physics(state.env_state))
 
 
 def batch_env(env: Any, num_envs: int) -> Any:

@@ -325,7 +325,7 @@ def test_a_partner_at_another_iteration_is_released_untouched(
 
 
 def test_a_diverging_member_fails_alone_and_the_others_are_released_saved(tmp_path):
-    from tasrp.train import TrainingDivergedError, save_checkpoint, seed_key
+    from tasrp.train import TrainingDivergedError, checkpoint_view, save_checkpoint, seed_key
 
     trainer = _cached_trainer(program_config(CONFIG)).trainer
     contexts = [RecordingContext(tmp_path / str(s)) for s in SEEDS]
@@ -343,7 +343,8 @@ def test_a_diverging_member_fails_alone_and_the_others_are_released_saved(tmp_pa
     assert isinstance(outcomes[0], JobStopped) and "seed 4" in str(outcomes[0])
     kept = final_state(contexts[0].checkpoint_dir)  # seed 3's last good state, saved
     assert int(kept.iteration) == 0
-    for x, y in zip(leaves(kept), leaves(trainer.init(seed_key(SEEDS[0]))), strict=True):
+    last_good = checkpoint_view(trainer.init(seed_key(SEEDS[0])))  # as a checkpoint keeps it
+    for x, y in zip(leaves(kept), leaves(last_good), strict=True):
         np.testing.assert_array_equal(x, y)
     assert all(ctx.curves == [] and ctx.evaluations == [] for ctx in contexts)
 

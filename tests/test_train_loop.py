@@ -1,6 +1,7 @@
 """The chunked training loop on the real pursuit env at toy sizes: determinism, exact resume
 from a checkpoint, vmapped seeds, divergence errors, the curve cadence, policy extraction."""
 
+import gzip
 import os
 
 import tasrp  # noqa: F401  (before jax: sets the CPU XLA flag)
@@ -12,11 +13,13 @@ import numpy as np
 import pytest
 
 from tasrp.algos.running_stats import normalize
-from tasrp.checkpoint import CheckpointError
+from tasrp.checkpoint import CheckpointError, state_to_bytes
 from tasrp.config import make_run_config
+from tasrp.env.pursuit import CARRIED_PHYSICS
 from tasrp.train import (
     Trainer,
     TrainingDivergedError,
+    checkpoint_view,
     load_checkpoint,
     load_policy,
     make_train,
@@ -77,7 +80,7 @@ def test_resume_from_checkpoint_reproduces_the_uninterrupted_run(trainer, tmp_pa
     uninterrupted, metrics_b = trainer.run_chunk(uninterrupted, 2)
 
     state, _ = trainer.run_chunk(trainer.init(seed_key(5)), 2)
-    path = save_checkpoint(tmp_path / "run.ckpt", state)
+    path = save_checkpoint(tmp_path / "run.ckpt", checkpoint_view(state))  # as workers save
     del state
     resumed = load_checkpoint(path, trainer.state_template())
     resumed, metrics_resumed = trainer.run_chunk(resumed, 2)
@@ -92,6 +95,37 @@ def test_resume_from_checkpoint_reproduces_the_uninterrupted_run(trainer, tmp_pa
         whole_metrics["learner"]["actor_loss"],
         np.concatenate([metrics_a["learner"]["actor_loss"], metrics_b["learner"]["actor_loss"]]),
     )
+
+
+def poison_recomputed_physics(state):
+    """Garbage in every MJX data field outside the integration state: NaN, flipped flags,
+    out-of-range indices. Whatever reads one of them before recomputing it changes."""
+
+    def poison(path, leaf):
+        if path[0].name in CARRIED_PHYSICS:
+            return leaf
+        if jnp.issubdtype(leaf.dtype, jnp.floating):
+            return jnp.full_like(leaf, jnp.nan)
+        if leaf.dtype == jnp.bool_:
+            return ~leaf
+        return jnp.full_like(leaf, 7)
+
+    physics = jax.tree_util.tree_map_with_path(poison, state.env_state.pipeline_state)
+    return state.replace(env_state=state.env_state.replace(pipeline_state=physics))
+
+
+def test_the_next_step_recomputes_all_physics_a_checkpoint_drops(trainer):
+    # 6-action episodes: the two iterations of 4 steps run through resets as well.
+    state, _ = trainer.run_chunk(trainer.init(seed_key(6)), 2)
+    expected, expected_metrics = trainer.run_chunk(state, 2)
+    poisoned, poisoned_metrics = trainer.run_chunk(poison_recomputed_physics(state), 2)
+    assert leaves_equal(poisoned_metrics, expected_metrics)
+    assert leaves_equal(checkpoint_view(poisoned), checkpoint_view(expected))
+    assert not leaves_equal(poisoned, expected)  # the poison was there: a field no step writes
+    kept = checkpoint_view(state)
+    assert leaves_equal(kept.learner, state.learner)
+    assert leaves_equal(kept.env_state.obs, state.env_state.obs)
+    assert len(gzip.compress(state_to_bytes(kept))) < len(gzip.compress(state_to_bytes(state)))
 
 
 def test_vmapped_seeds_equal_the_seeds_run_one_by_one(trainer):

@@ -294,3 +294,31 @@ def apply_reset(state: State, payload: dict[str, Array], mask: Array) -> State:
         obs=pick(payload["obs"], state.obs),
         info=info,
     )
+
+
+# The fields of the MJX data that carry over from one step to the next: MuJoCo's
+# integration state (mjtState's mjSTATE_INTEGRATION, plus MJX's `plastic`) and
+# qfrc_constraint, which the next step reads too (with contacts off no constraint is solved
+# and MJX keeps the field as it was; found by poisoning each field, tests/test_train_loop.py).
+# The next step's forward pass recomputes every other field before anything reads it.
+CARRIED_PHYSICS = frozenset(
+    {
+        "time", "qpos", "qvel", "act", "history", "qacc_warmstart", "plugin_state", "plastic",
+        "ctrl", "qfrc_applied", "xfrc_applied", "eq_active", "mocap_pos", "mocap_quat",
+        "userdata", "qfrc_constraint",
+    }
+)  # fmt: skip
+
+
+def forget_recomputed_physics(state: State) -> State:
+    """`state` (one env or a batch) with every MJX data field outside CARRIED_PHYSICS
+    zeroed: stepping it gives the same states, observations and rewards as stepping
+    `state`, bit for bit, and as a checkpoint it compresses to about three quarters (a
+    paper-main run at 1,024 envs: 5.5 MB gzipped, 4.1 MB so).
+    """
+
+    def keep_or_zero(path: tuple[Any, ...], leaf: Array) -> Array:
+        return leaf if path[0].name in CARRIED_PHYSICS else jnp.zeros_like(leaf)
+
+    physics = jax.tree_util.tree_map_with_path(keep_or_zero, state.pipeline_state)
+    return state.replace(pipeline_state=physics)
