@@ -6,8 +6,9 @@ in `attempts`, closed in the same transaction as the run's change when the attem
 with its outcome, time, env steps and the worker's provenance. A lease belongs to one
 (worker id, attempt) pair and expires `lease_seconds` after the last heartbeat, measured
 on the database's clock. Claiming reclaims expired leases and takes the oldest queued run
-in one transaction: `BEGIN IMMEDIATE` on SQLite (one writer at a time), `FOR UPDATE SKIP
-LOCKED` on PostgreSQL (concurrent claimers skip each other's rows).
+(with `claim_group`, also its seed-group partners) in one transaction: `BEGIN IMMEDIATE`
+on SQLite (one writer at a time), `FOR UPDATE SKIP LOCKED` on PostgreSQL (concurrent
+claimers skip each other's rows).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ if TYPE_CHECKING:
 DEFAULT_LEASE_SECONDS = 60.0
 ERROR_TEXT_LIMIT = 20_000
 _QUEUE_RETRIES = 3  # concurrent queuing of one grid on PostgreSQL can collide on the hash
+_GROUP_CLAIM_LOCK = 0x7A5B  # the advisory lock key of seed-group claims on PostgreSQL
 
 
 @dataclass(frozen=True)
@@ -235,45 +237,93 @@ def claim_run(
     """
     with db.session() as session:
         reclaim_expired(session)
-        now = db_epoch()
-        candidate = select(Run.id).where(Run.status == "queued")
-        if experiment is not None:
-            candidate = candidate.where(_in_experiment(experiment))
-        if run_id is not None:
-            candidate = candidate.where(Run.id == run_id)
-        candidate = candidate.order_by(Run.id).limit(1).with_for_update(skip_locked=True)
-        row = session.execute(
-            update(Run)
-            .where(Run.id == candidate.scalar_subquery(), Run.status == "queued")
-            .values(
-                status="running",
-                worker_id=worker_id,
-                attempts=Run.attempts + 1,
-                heartbeat_at=now,
-                lease_expires_at=now + lease_seconds,
-                started_at=now,
-                finished_at=None,
-            )
-            .returning(
-                Run.id, Run.attempts, Run.config_hash, Run.config_json, Run.env_steps_done
-            )
-        ).first()
-        if row is not None:
-            claims = select(func.coalesce(func.max(Attempt.number), 0) + 1).where(
-                Attempt.run_id == row.id
-            )
-            session.execute(
-                insert(Attempt).values(
-                    run_id=row.id,
-                    number=claims.scalar_subquery(),
-                    worker_id=worker_id,
-                    outcome="running",
-                    started_at=now,
-                    env_steps_start=row.env_steps_done,
-                )
-            )
+        return _take(session, worker_id, lease_seconds, experiment, run_id)
+
+
+def claim_group(
+    db: Database,
+    worker_id: str,
+    size: int,
+    same_program: Callable[[str, str], bool],
+    *,
+    lease_seconds: float = DEFAULT_LEASE_SECONDS,
+    experiment: int | None = None,
+) -> list[Lease]:
+    """Atomically take the oldest queued run (of `experiment`) and up to `size - 1` queued
+    runs of the same cell for which `same_program(lead config_json, config_json)` holds,
+    oldest first: a seed group, the lead first (empty when nothing is claimable).
+
+    One transaction, so two workers that start together never split a group between them:
+    SQLite's `BEGIN IMMEDIATE` serialises it; on PostgreSQL, where row locks alone would let
+    a second claimer take a lead's partner, group claims also hold one transaction-level
+    advisory lock.
+    """
+    if size < 1:
+        raise ValueError(f"size must be >= 1, got {size}")
+    with db.session() as session:
+        if db.dialect == "postgresql":
+            session.execute(select(func.pg_advisory_xact_lock(_GROUP_CLAIM_LOCK)))
+        reclaim_expired(session)
+        lead = _take(session, worker_id, lease_seconds, experiment, None)
+        if lead is None:
+            return []
+        group = [lead]
+        for run_id, config_json in _queued(session, experiment, like=lead.run_id):
+            if len(group) >= size:
+                break
+            if not same_program(lead.config_json, config_json):
+                continue
+            partner = _take(session, worker_id, lease_seconds, experiment, run_id)
+            if partner is not None:
+                group.append(partner)
+        return group
+
+
+def _take(
+    session: Session,
+    worker_id: str,
+    lease_seconds: float,
+    experiment: int | None,
+    run_id: int | None,
+) -> Lease | None:
+    """Claim the oldest queued run (of `experiment`, or `run_id`) in `session` and open its
+    attempt row."""
+    now = db_epoch()
+    candidate = select(Run.id).where(Run.status == "queued")
+    if experiment is not None:
+        candidate = candidate.where(_in_experiment(experiment))
+    if run_id is not None:
+        candidate = candidate.where(Run.id == run_id)
+    candidate = candidate.order_by(Run.id).limit(1).with_for_update(skip_locked=True)
+    row = session.execute(
+        update(Run)
+        .where(Run.id == candidate.scalar_subquery(), Run.status == "queued")
+        .values(
+            status="running",
+            worker_id=worker_id,
+            attempts=Run.attempts + 1,
+            heartbeat_at=now,
+            lease_expires_at=now + lease_seconds,
+            started_at=now,
+            finished_at=None,
+        )
+        .returning(Run.id, Run.attempts, Run.config_hash, Run.config_json, Run.env_steps_done)
+    ).first()
     if row is None:
         return None
+    claims = select(func.coalesce(func.max(Attempt.number), 0) + 1).where(
+        Attempt.run_id == row.id
+    )
+    session.execute(
+        insert(Attempt).values(
+            run_id=row.id,
+            number=claims.scalar_subquery(),
+            worker_id=worker_id,
+            outcome="running",
+            started_at=now,
+            env_steps_start=row.env_steps_done,
+        )
+    )
     return Lease(
         run_id=row.id,
         worker_id=worker_id,
@@ -289,29 +339,32 @@ def queued_runs(
     """(id, config_json) of the queued runs (of `experiment`), oldest first.
 
     With `like`, only those whose algorithm, scenario, noise and budget equal run `like`'s:
-    a cheap pre-filter for a worker looking for its lead run's seed-group partners (the
-    worker compares the configs themselves; each partner is then claimed by id).
+    the cell's other seeds, the candidates `claim_group` offers `same_program`.
     """
+    with db.session(write=False) as session:
+        return _queued(session, experiment, like)
+
+
+def _queued(session: Session, experiment: int | None, like: int | None) -> list[tuple[int, str]]:
     query = select(Run.id, Run.config_json).where(Run.status == "queued")
     if experiment is not None:
         query = query.where(_in_experiment(experiment))
-    with db.session(write=False) as session:
-        if like is not None:
-            lead = session.execute(
-                select(Run.algorithm, Run.scenario, Run.noise, Run.total_env_steps).where(
-                    Run.id == like
-                )
-            ).one_or_none()
-            if lead is None:
-                return []
-            query = query.where(
-                Run.id != like,
-                Run.algorithm == lead.algorithm,
-                Run.scenario == lead.scenario,
-                Run.noise == lead.noise,
-                Run.total_env_steps == lead.total_env_steps,
+    if like is not None:
+        lead = session.execute(
+            select(Run.algorithm, Run.scenario, Run.noise, Run.total_env_steps).where(
+                Run.id == like
             )
-        return [(row.id, row.config_json) for row in session.execute(query.order_by(Run.id))]
+        ).one_or_none()
+        if lead is None:
+            return []
+        query = query.where(
+            Run.id != like,
+            Run.algorithm == lead.algorithm,
+            Run.scenario == lead.scenario,
+            Run.noise == lead.noise,
+            Run.total_env_steps == lead.total_env_steps,
+        )
+    return [(row.id, row.config_json) for row in session.execute(query.order_by(Run.id))]
 
 
 def _lost(lease: Lease) -> LeaseLost:

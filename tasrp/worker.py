@@ -1,7 +1,8 @@
 """A worker: claim a run, execute it through `tasrp.job.execute_run`, record the outcome.
 
-With `seed_group` > 1 the worker claims, with each run, up to `seed_group - 1` queued
-partners that differ from it only in seed (equal `tasrp.config.program_config`) and trains
+With `seed_group` > 1 the worker claims, with each run and in the same transaction
+(`tasrp.queue.claim_group`), up to `seed_group - 1` queued partners that differ from it
+only in seed (equal `tasrp.config.program_config`) and trains
 them together through `tasrp.job.execute_group` (one vmapped program); every member keeps
 its own lease, checkpoint directory, results and outcome (docs/platform.md, "Seed groups").
 
@@ -15,6 +16,7 @@ protocol is stored before it marks the run done.
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 import os
 import signal
@@ -33,12 +35,12 @@ from tasrp.jobs import EvaluationRow, JobStopped, LeaseLost
 from tasrp.queue import (
     DEFAULT_LEASE_SECONDS,
     Lease,
+    claim_group,
     claim_run,
     complete_run,
     experiment_id,
     fail_run,
     heartbeat,
-    queued_runs,
     record_provenance,
     release_run,
     report_progress,
@@ -363,62 +365,36 @@ def _record_outcome(
         return "lost"
 
 
-def claim_partners(
-    db: Database,
-    lead: Lease,
-    lead_config: RunConfig,
-    count: int,
-    options: WorkerOptions,
-    experiment: int | None,
-) -> list[tuple[Lease, RunConfig]]:
-    """Claim up to `count` queued runs of `experiment` (None: any) whose program config
-    equals the lead's (they differ only in seed and evaluation protocol), oldest first.
+@functools.lru_cache(maxsize=256)
+def _program(config_json: str) -> RunConfig:
+    return program_config(config_from_json(config_json))
 
-    Each is claimed by id through the atomic `claim_run`: one another worker took meanwhile
-    is skipped. A stored config this code cannot rebuild is left to fail as a lead.
-    """
-    if count < 1:
-        return []
-    program = program_config(lead_config)
-    partners: list[tuple[Lease, RunConfig]] = []
-    for run_id, config_json in queued_runs(db, experiment=experiment, like=lead.run_id):
-        if len(partners) >= count:
-            break
-        try:
-            config = config_from_json(config_json)
-        except Exception:
-            continue
-        if program_config(config) != program:
-            continue
-        lease = claim_run(
-            db,
-            options.worker_id,
-            lease_seconds=options.lease_seconds,
-            experiment=experiment,
-            run_id=run_id,
-        )
-        if lease is not None:
-            partners.append((lease, config))
-    return partners
+
+def same_program(lead_json: str, config_json: str) -> bool:
+    """Whether two stored configs train as one vmapped program (equal `program_config`: they
+    differ only in seed and evaluation protocol). A config this code cannot rebuild matches
+    nothing; as a lead it fails on its own."""
+    try:
+        return _program(lead_json) == _program(config_json)
+    except Exception:
+        return False
 
 
 def execute_seed_group(
     db: Database,
-    lead: Lease,
+    leases: list[Lease],
     execute_group: ExecuteGroup,
     options: WorkerOptions,
     stop_requested: threading.Event,
-    experiment: int | None,
-    size: int,
 ) -> list[tuple[Lease, str]]:
-    """Claim partners for the claimed `lead` (a group of at most `size`), run the group and
-    return each member's lease and outcome."""
+    """Run a group claimed by `claim_group` (the lead first) and return each member's lease
+    and outcome."""
     started = time.monotonic()
+    lead, *partners = leases
     config = _rebuild_config(db, lead)
     if config is None:
         return [(lead, "failed")]
-    members = [(lead, config)]
-    members += claim_partners(db, lead, config, size - 1, options, experiment)
+    members = [(lead, config)] + [(p, config_from_json(p.config_json)) for p in partners]
     for lease, _ in members:
         log.info("run %d attempt %d: started", lease.run_id, lease.attempt)
     if len(members) > 1:
@@ -463,27 +439,37 @@ def run_worker(
         while not stop_requested.is_set():
             if options.max_runs is not None and summary.handled >= options.max_runs:
                 break
-            lease = claim_run(
-                db,
-                options.worker_id,
-                lease_seconds=options.lease_seconds,
-                experiment=scope,
-                run_id=options.run_id,
-            )
-            if lease is None:
+            if grouped:
+                size = options.seed_group
+                if options.max_runs is not None:
+                    size = min(size, options.max_runs - summary.handled)
+                leases = claim_group(
+                    db,
+                    options.worker_id,
+                    size,
+                    same_program,
+                    lease_seconds=options.lease_seconds,
+                    experiment=scope,
+                )
+            else:
+                lease = claim_run(
+                    db,
+                    options.worker_id,
+                    lease_seconds=options.lease_seconds,
+                    experiment=scope,
+                    run_id=options.run_id,
+                )
+                leases = [] if lease is None else [lease]
+            if not leases:
                 if options.run_id is not None or not (options.wait or _has_pending(db, scope)):
                     break
                 stop_requested.wait(options.poll_seconds)
                 continue
             if grouped:
-                size = options.seed_group
-                if options.max_runs is not None:
-                    size = min(size, options.max_runs - summary.handled)
                 assert execute_group is not None
-                outcomes = execute_seed_group(
-                    db, lease, execute_group, options, stop_requested, scope, size
-                )
+                outcomes = execute_seed_group(db, leases, execute_group, options, stop_requested)
             else:
+                [lease] = leases
                 log.info("run %d attempt %d: started", lease.run_id, lease.attempt)
                 assert execute is not None
                 outcomes = [(lease, execute_claimed(db, lease, execute, options, stop_requested))]

@@ -11,6 +11,7 @@ from sqlalchemy import func, select, update
 
 from tasrp.jobs import LeaseLost
 from tasrp.queue import (
+    claim_group,
     claim_run,
     complete_run,
     enqueue_grid,
@@ -290,6 +291,45 @@ def _claim_until_empty(target: str, worker: str, start, results) -> None:
         complete_run(database, lease, 0.0)
     database.close()
     results.put((worker, claimed))
+
+
+def _claim_groups_until_empty(target: str, worker: str, start, results) -> None:
+    """A worker process claiming seed groups of three until nothing is left."""
+    from tasrp.worker import same_program
+
+    database = open_database(target)
+    start.wait()
+    groups = []
+    while leases := claim_group(database, worker, 3, same_program, lease_seconds=60):
+        groups.append([lease.run_id for lease in leases])
+        for lease in leases:
+            complete_run(database, lease, 0.0)
+    database.close()
+    results.put((worker, groups))
+
+
+def test_four_processes_starting_together_never_split_a_seed_group(db, db_target):
+    algorithms = "[mappo, happo, hatrpo, macpo, tasrp]"
+    enqueue_grid(db, tiny_grid(algorithms=algorithms, noise="[clean, noisy]", seeds="[0, 1, 2]"))
+    with db.session(write=False) as session:
+        rows = session.execute(select(Run.id, Run.algorithm, Run.noise)).all()
+    cell = {run_id: (algorithm, noise) for run_id, algorithm, noise in rows}
+    context = multiprocessing.get_context("spawn")
+    start, results = context.Event(), context.Queue()
+    workers = [
+        context.Process(target=_claim_groups_until_empty, args=(db_target, f"p{i}", start, results))
+        for i in range(4)
+    ]
+    for process in workers:
+        process.start()
+    start.set()
+    claimed = dict(results.get(timeout=120) for _ in workers)
+    for process in workers:
+        process.join(timeout=30)
+        assert process.exitcode == 0
+    groups = [group for worker_groups in claimed.values() for group in worker_groups]
+    assert len(groups) == 10 and sorted(i for g in groups for i in g) == sorted(cell)
+    assert all(len(group) == 3 and len({cell[i] for i in group}) == 1 for group in groups)
 
 
 def test_four_processes_never_claim_one_run_twice(db, db_target):

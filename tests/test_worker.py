@@ -28,17 +28,17 @@ from tasrp.executors import (
 )
 from tasrp.jobs import EvaluationRow, JobContext, JobStopped, LeaseLost
 from tasrp.provenance import capture, git_state, package_versions
-from tasrp.queue import claim_run, enqueue_grid, experiment_id, queued_runs
+from tasrp.queue import claim_group, claim_run, enqueue_grid, experiment_id, queued_runs
 from tasrp.store.schema import Run
 from tasrp.worker import (
     DatabaseJobContext,
     JobUnavailableError,
     WorkerOptions,
-    claim_partners,
     install_stop_signals,
     load_execute_group,
     load_execute_run,
     run_worker,
+    same_program,
 )
 
 
@@ -475,24 +475,32 @@ def test_a_group_that_raises_fails_every_member_and_a_lost_member_is_left(
     assert (_run(db, 4).status, _run(db, 4).worker_id) == ("running", "w-other")
 
 
-def test_partners_are_queued_runs_of_the_same_program_and_scope(db, tmp_path):
+def test_a_group_claim_takes_queued_runs_of_the_same_program_and_scope(db, tmp_path):
     _seed_groups_fixture(db)
     enqueue_grid(db, tiny_grid(name="c", noise="[noisy]", seeds="[0]"))  # run 5
     scope_b = experiment_id(db, "b")
     assert [i for i, _ in queued_runs(db)] == [1, 2, 3, 4, 5]
     assert [i for i, _ in queued_runs(db, like=1)] == [3, 4]  # pre-filter: same cell
     assert [i for i, _ in queued_runs(db, experiment=experiment_id(db, "a"), like=1)] == []
-    options = WorkerOptions(db="unused", worker_id="w-test")
-    lead = claim_run(db, "w-test", experiment=scope_b)  # run 1, also in grid b
-    from tasrp.grid import config_from_json
-
-    config = config_from_json(lead.config_json)
     taken = claim_run(db, "w-other", run_id=3)  # another worker got seed 1 first
     assert taken is not None
-    partners = claim_partners(db, lead, config, 5, options, scope_b)
-    assert [(p.run_id, c.seed) for p, c in partners] == [(4, 2)]
+    group = claim_group(db, "w-test", 5, same_program, experiment=scope_b)
+    assert [lease.run_id for lease in group] == [1, 4]  # run 1 (also in grid b) leads
     assert _run(db, 4).worker_id == "w-test" and _run(db, 2).status == "queued"
-    assert claim_partners(db, lead, config, 0, options, scope_b) == []
+    assert [lease.run_id for lease in claim_group(db, "w-test", 1, same_program)] == [2]
+    nothing_matches = claim_group(db, "w-test", 3, lambda lead, other: False)
+    assert [lease.run_id for lease in nothing_matches] == [5]
+    assert claim_group(db, "w-test", 3, same_program) == []
+    with pytest.raises(ValueError, match="size must be >= 1"):
+        claim_group(db, "w-test", 0, same_program)
+
+
+def test_same_program_ignores_seed_and_protocol_but_not_the_algorithm(db):
+    _seed_groups_fixture(db)
+    configs = dict(queued_runs(db))
+    assert same_program(configs[1], configs[3]) and same_program(configs[3], configs[4])
+    assert not same_program(configs[1], configs[2])  # mappo and tasrp
+    assert not same_program(configs[1], "{not json") and not same_program("{}", configs[1])
 
 
 def test_local_workers_are_started_with_the_seed_group(monkeypatch, tmp_path):
