@@ -293,6 +293,24 @@ def _claim_until_empty(target: str, worker: str, start, results) -> None:
     results.put((worker, claimed))
 
 
+def _race(claimer, db_target: str, processes: int = 4) -> dict:
+    """Start `processes` claimer processes at one signal; their results by worker id."""
+    context = multiprocessing.get_context("spawn")
+    start, results = context.Event(), context.Queue()
+    workers = [
+        context.Process(target=claimer, args=(db_target, f"p{i}", start, results))
+        for i in range(processes)
+    ]
+    for process in workers:
+        process.start()
+    start.set()
+    claimed = dict(results.get(timeout=120) for _ in workers)
+    for process in workers:
+        process.join(timeout=30)
+        assert process.exitcode == 0
+    return claimed
+
+
 def _claim_groups_until_empty(target: str, worker: str, start, results) -> None:
     """A worker process claiming seed groups of three until nothing is left."""
     from tasrp.worker import same_program
@@ -314,19 +332,7 @@ def test_four_processes_starting_together_never_split_a_seed_group(db, db_target
     with db.session(write=False) as session:
         rows = session.execute(select(Run.id, Run.algorithm, Run.noise)).all()
     cell = {run_id: (algorithm, noise) for run_id, algorithm, noise in rows}
-    context = multiprocessing.get_context("spawn")
-    start, results = context.Event(), context.Queue()
-    workers = [
-        context.Process(target=_claim_groups_until_empty, args=(db_target, f"p{i}", start, results))
-        for i in range(4)
-    ]
-    for process in workers:
-        process.start()
-    start.set()
-    claimed = dict(results.get(timeout=120) for _ in workers)
-    for process in workers:
-        process.join(timeout=30)
-        assert process.exitcode == 0
+    claimed = _race(_claim_groups_until_empty, db_target)
     groups = [group for worker_groups in claimed.values() for group in worker_groups]
     assert len(groups) == 10 and sorted(i for g in groups for i in g) == sorted(cell)
     assert all(len(group) == 3 and len({cell[i] for i in group}) == 1 for group in groups)
@@ -335,19 +341,7 @@ def test_four_processes_starting_together_never_split_a_seed_group(db, db_target
 def test_four_processes_never_claim_one_run_twice(db, db_target):
     runs = 240
     enqueue_grid(db, tiny_grid(seeds=str(list(range(runs)))))
-    context = multiprocessing.get_context("spawn")
-    start, results = context.Event(), context.Queue()
-    workers = [
-        context.Process(target=_claim_until_empty, args=(db_target, f"p{i}", start, results))
-        for i in range(4)
-    ]
-    for process in workers:
-        process.start()
-    start.set()
-    claimed = dict(results.get(timeout=120) for _ in workers)
-    for process in workers:
-        process.join(timeout=30)
-        assert process.exitcode == 0
+    claimed = _race(_claim_until_empty, db_target)
     every = [run_id for ids in claimed.values() for run_id in ids]
     assert len(every) == runs and sorted(every) == list(range(1, runs + 1))
     with db.session(write=False) as session:
