@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # After a `scripts/device_run.sh` command: keep its state for the next command in
-# .device_state/<name>/ (tracked by git, so it travels with the tree and outlives this
-# checkout: commit it with registry/ and reports/), merge its finished runs into registry/results.db, and
-# rebuild reports/ and registry/baselines/paper.json from it.
+# .device_state/<name>/ (tracked by git, so it travels with the tree and, once committed
+# before the session ends, outlives this checkout), merge its finished runs into
+# registry/results.db, and rebuild reports/ and registry/baselines/paper.json from it.
 #   bash scripts/device_collect.sh <files_at of the device reply>
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -24,9 +24,11 @@ for first in "$FILES"/state-*.tar.gz "$FILES"/state-*.tar.gz.part00; do
   # The next slice carries the wheels and the tree (tracked and new files, this state among
   # them), 64 MiB in all.
   wheels=$(du -cb .whl | tail -n 1 | cut -f1)
-  tree=$(git ls-files -z --cached --others --exclude-standard | du -cb --files0-from=- | tail -n 1 | cut -f1)
+  tree=$(git ls-files -z --cached --others --exclude-standard \
+    | du -cb --files0-from=- | tail -n 1 | cut -f1)
   carry=$(( wheels + tree ))
-  echo "next slice of $name carries about $(( carry / 2**20 )) MiB (.whl and the tree with .device_state/$name) of 64 MiB"
+  echo "next slice of $name carries about $(( carry / 2**20 )) MiB" \
+    "(.whl and the tree with .device_state/$name) of 64 MiB"
   if (( carry > 64 * 2**20 )); then
     echo "warning: that is over the device's 64 MiB carry limit: run fewer groups in flight" >&2
   fi
