@@ -4,10 +4,12 @@ Drawing a layout (rejection sampling of starts, rule and random obstacles) costs
 physics steps. `PursuitEnv.step` draws one for every env on every step because under
 `vmap` both sides of a per-env condition are computed. Here the step is vmapped without
 the reset, then the done envs are compacted (`jnp.nonzero` with a fixed size) in rounds of
-`reset_slots` and only those draw fresh episodes. The first round always runs; further
-rounds run only on the rare steps where more envs finish (a `while` loop, so a step costs
-ceil(done / reset_slots) rounds rather than a draw for every env, also when the step is
-vmapped over seeds, where a `lax.cond` would compute both branches). The fresh episode of
+`reset_slots` and only those draw fresh episodes. All rounds are one `while` loop: the
+first always runs, further ones only on the rare steps where more envs finish, so a step
+costs ceil(done / reset_slots) rounds rather than a draw for every env, also when the step
+is vmapped over seeds, where a `lax.cond` would compute both branches. Keeping the first
+round inside the loop compiles the reset once, not twice (a quarter less XLA compile time
+for the step on the CPU). The fresh episode of
 env b comes from env b's own key exactly as in `PursuitEnv.step`, so both give identical
 trajectories.
 """
@@ -48,8 +50,7 @@ class BatchedPursuitEnv:
         def reset_round(r: Array, current: State) -> State:
             return self.reset_compacted(current, reset_keys, done & (rank // slots == r))
 
-        first = self.reset_compacted(stepped, reset_keys, done & (rank < slots))
-        return jax.lax.fori_loop(1, rounds, reset_round, first)
+        return jax.lax.fori_loop(0, jnp.maximum(rounds, 1), reset_round, stepped)
 
     def reset_compacted(self, stepped: State, reset_keys: Array, mask: Array) -> State:
         """Fresh episodes for the envs in `mask`, of which there must be <= `reset_slots`.
