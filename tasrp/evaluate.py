@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from tasrp.config import VALIDATION_SCENARIOS, RunConfig
-from tasrp.env.params import EnvParams
+from tasrp.env.params import SCENARIOS, EnvParams
 from tasrp.jobs import EvaluationRow
 
 Array = jax.Array
@@ -247,21 +247,24 @@ def round_keys(seed: int, scenario: str, rounds: int) -> Array:
 
 def _dynamics_params(env_params: EnvParams) -> EnvParams:
     """The env parameters with the scenario normalised: `transition` never reads it (a
-    scenario is a layout distribution, drawn only when an episode starts), so runs and
-    scenarios that differ only there share one compiled rollout."""
+    scenario is a layout distribution, drawn only when an episode starts) and evaluation's
+    reset takes it as an argument, so runs and scenarios that differ only there share one
+    compiled rollout and one compiled reset."""
     return env_params.replace(scenario="mixed")
 
 
 @functools.lru_cache(maxsize=8)
-def _reset_program(env_params: EnvParams, instances: int) -> Callable[[Array], Any]:
-    """Jitted `round keys [R, 2] -> Brax states [R * N]` (round-major) of `env_params`."""
+def _reset_program(env_params: EnvParams, instances: int) -> Callable[[Array, Array], Any]:
+    """Jitted `(round keys [R, 2], scenario index into SCENARIOS []) -> Brax states
+    [R * N]` (round-major) of `env_params` (scenario normalised, `_dynamics_params`)."""
     from tasrp.env import PursuitEnv
 
     env = PursuitEnv(env_params)
 
-    def reset(keys: Array) -> Any:
+    def reset(keys: Array, scenario: Array) -> Any:
         instance_keys = jax.vmap(lambda key: jax.random.split(key, instances))(keys)
-        return jax.vmap(env.reset)(instance_keys.reshape(-1, instance_keys.shape[-1]))
+        flat = instance_keys.reshape(-1, instance_keys.shape[-1])
+        return jax.vmap(env.reset, in_axes=(0, None))(flat, scenario)
 
     return jax.jit(reset)
 
@@ -334,8 +337,9 @@ class ScenarioEvaluator:
     """The evaluation of one configuration's policy on its validation scenarios.
 
     A scenario's initial states come from a reset of the run's env with that scenario
-    forced (`EnvParams.replace(scenario=...)`, the run's noise mode kept); one compiled
-    rollout (`_rollout_program`) then runs every scenario's episodes.
+    forced (its index passed to `PursuitEnv.reset`, the run's noise mode kept); one
+    compiled reset (`_reset_program`) and one compiled rollout (`_rollout_program`) serve
+    every scenario.
     """
 
     def __init__(self, config: RunConfig, policy_apply: PolicyApply) -> None:
@@ -347,8 +351,11 @@ class ScenarioEvaluator:
     def initial_states(self, scenario: str) -> Any:
         """Brax states `[rounds * instances]` (round-major) that start a scenario's episodes."""
         evaluation = self.config.eval
-        reset = _reset_program(self.config.env.replace(scenario=scenario), evaluation.instances)
-        return reset(round_keys(evaluation.seed, scenario, evaluation.rounds))
+        reset = _reset_program(self._dynamics, evaluation.instances)
+        return reset(
+            round_keys(evaluation.seed, scenario, evaluation.rounds),
+            jnp.asarray(SCENARIOS.index(scenario), jnp.int32),
+        )
 
     def episodes(
         self, scenario: str, policy_params: Any

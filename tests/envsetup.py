@@ -31,6 +31,7 @@ def hover(batch: int = BATCH) -> jax.Array:
 
 
 LAYOUT_DRAWS = 1000
+LAYOUT_KEY = 2024
 
 
 @functools.cache
@@ -39,5 +40,5 @@ def layout_draws(scenario: str) -> dict[str, np.ndarray]:
     params = EnvParams(scenario=scenario)
     # lax.map rather than vmap: the same draws, half the compile time.
     sample = jax.jit(lambda keys: jax.lax.map(lambda k: sample_layout(k, params), keys))
-    layout = sample(jax.random.split(jax.random.PRNGKey(2024), LAYOUT_DRAWS))
+    layout = sample(jax.random.split(jax.random.PRNGKey(LAYOUT_KEY), LAYOUT_DRAWS))
     return {name: np.asarray(value) for name, value in layout._asdict().items()}

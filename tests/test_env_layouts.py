@@ -3,9 +3,16 @@ NumPy on the drawn geometry; the mixed distribution's rule rates against p = 0.8
 
 import numpy as np
 import pytest
+from envsetup import LAYOUT_DRAWS, LAYOUT_KEY
 from envsetup import layout_draws as draws
 
-from tasrp.env.params import EnvParams  # before jax: `import tasrp` sets the CPU XLA flag
+from tasrp.env.layouts import sample_layout  # before jax: `import tasrp` sets the flag
+from tasrp.env.params import SCENARIOS as INDEXED_SCENARIOS
+from tasrp.env.params import EnvParams
+
+# isort: split
+import jax
+import jax.numpy as jnp
 
 TOL = 1e-5  # float32 slack on the geometric bounds
 
@@ -162,3 +169,16 @@ def test_mixed_rule_rates_and_geometry():
     flagged = d["blocking"]
     assert (blocker_mask(d, p).sum(1)[flagged] >= d["num_blockers"][flagged]).all()
     assert gate_found(d, p)[d["gate"]].all()
+
+
+def test_a_traced_scenario_index_draws_each_scenarios_own_layouts():
+    # Evaluation compiles one reset for all its scenarios, passing the scenario's index.
+    params = EnvParams()  # mixed; the index overrides it
+    sample = jax.jit(
+        lambda keys, scenario: jax.lax.map(lambda k: sample_layout(k, params, scenario), keys)
+    )
+    keys = jax.random.split(jax.random.PRNGKey(LAYOUT_KEY), LAYOUT_DRAWS)
+    for index, scenario in enumerate(INDEXED_SCENARIOS):
+        traced = sample(keys, jnp.asarray(index, jnp.int32))._asdict()
+        for name, named in draws(scenario).items():
+            np.testing.assert_array_equal(traced[name], named, err_msg=f"{scenario} {name}")

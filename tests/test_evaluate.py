@@ -203,6 +203,17 @@ def test_batched_rollout_matches_a_step_by_step_reference(policy, evaluated):
             np.testing.assert_allclose(path["uav_pos"][: len(positions)], positions, atol=1e-5)
 
 
+def test_one_reset_for_every_scenario_equals_the_forced_scenarios_own(evaluated):
+    _, _, _, initial, _ = evaluated  # gate, from the reset compiled once for all scenarios
+    env = PursuitEnv(CONFIG.env.replace(scenario="gate"))
+    instance_keys = jax.vmap(lambda key: jax.random.split(key, INSTANCES))(
+        round_keys(CONFIG.eval.seed, "gate", ROUNDS)
+    )
+    forced = jax.jit(jax.vmap(env.reset))(instance_keys.reshape(ROUNDS * INSTANCES, -1))
+    for got, want in zip(jax.tree.leaves(initial), jax.tree.leaves(forced), strict=True):
+        np.testing.assert_array_equal(got, want)
+
+
 def test_rounds_draw_different_layouts_of_the_forced_scenario(evaluated):
     _, _, _, initial, _ = evaluated
     obstacles = np.asarray(initial.info["obstacles"]).reshape(ROUNDS, INSTANCES, 5, 5)

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from tasrp.env.params import EnvParams
+from tasrp.env.params import SCENARIOS, EnvParams
 
 
 class Layout(NamedTuple):
@@ -109,8 +109,29 @@ def _first_valid(valid: Array) -> tuple[Array, Array]:
     return valid.any(), jnp.argmax(valid)
 
 
-def sample_layout(key: Array, params: EnvParams) -> Layout:
-    """Draw starts, target speed and obstacles for one episode under `params.scenario`."""
+def rule_requests(
+    scenario: str | Array, draw_block: Array, draw_gate: Array
+) -> tuple[bool | Array, bool | Array]:
+    """(want blocking, want gate) of a scenario: a name of SCENARIOS, or its index there as
+    a traced int, which lets one compiled reset serve every scenario.
+
+    A name gives Python booleans for the forced rules, so that impossible rule sets are
+    skipped at trace time (XLA would otherwise spend seconds constant-folding them).
+    """
+    if isinstance(scenario, str):
+        want_block = {"mixed": draw_block, "blocking": True, "gate": False, "random": False}
+        want_gate = {"mixed": draw_gate, "blocking": False, "gate": True, "random": False}
+        return want_block[scenario], want_gate[scenario]
+    mixed = scenario == SCENARIOS.index("mixed")
+    return (
+        jnp.where(mixed, draw_block, scenario == SCENARIOS.index("blocking")),
+        jnp.where(mixed, draw_gate, scenario == SCENARIOS.index("gate")),
+    )
+
+
+def sample_layout(key: Array, params: EnvParams, scenario: Array | None = None) -> Layout:
+    """Draw starts, target speed and obstacles for one episode under `params.scenario`, or
+    under `scenario` (a traced index into SCENARIOS) when given: the same layout either way."""
     keys = jax.random.split(key, 9)
     uav_pos = sample_uav_starts(keys[0], params)
     target_xy = _uniform(keys[1], (2,), params.target_start_xy_range)
@@ -119,13 +140,11 @@ def sample_layout(key: Array, params: EnvParams) -> Layout:
     target_speed = _uniform(keys[3], (), params.target_speed_range)
     starts_xy = jnp.concatenate([uav_pos[:, :2], target_xy[None]], axis=0)
 
-    scenario = params.scenario
     draw_block = jax.random.bernoulli(keys[4], params.p_blocking)
     draw_gate = jax.random.bernoulli(keys[5], params.p_gate)
-    # Forced scenarios keep Python booleans so that impossible rule sets are skipped at
-    # trace time (XLA would otherwise spend seconds constant-folding them).
-    want_block = {"mixed": draw_block, "blocking": True, "gate": False, "random": False}[scenario]
-    want_gate = {"mixed": draw_gate, "blocking": False, "gate": True, "random": False}[scenario]
+    want_block, want_gate = rule_requests(
+        params.scenario if scenario is None else scenario, draw_block, draw_gate
+    )
     draw_two = jax.random.bernoulli(keys[6], params.p_two_blockers)
     want_two = (want_block & draw_two) if want_block is not False else False
 

@@ -74,9 +74,11 @@ class PursuitEnv(PipelineEnv):
         )
         return qpos, jnp.zeros(NUM_UAVS * QVEL_PER_UAV)
 
-    def _new_episode(self, key: Array) -> tuple[Layout, TargetState, Array, Array]:
+    def _new_episode(
+        self, key: Array, scenario: Array | None = None
+    ) -> tuple[Layout, TargetState, Array, Array]:
         k_layout, k_target = jax.random.split(key)
-        layout = sample_layout(k_layout, self.params)
+        layout = sample_layout(k_layout, self.params, scenario)
         target = init_target(
             k_target, layout.target_pos, layout.target_speed, layout.obstacles, self.params
         )
@@ -93,9 +95,11 @@ class PursuitEnv(PipelineEnv):
             "acc_captured_steps": jnp.asarray(0, jnp.int32),
         }
 
-    def reset(self, rng: Array) -> State:
+    def reset(self, rng: Array, scenario: Array | None = None) -> State:
+        """A fresh episode; `scenario`, a traced index into SCENARIOS, overrides
+        `params.scenario` (evaluation compiles one reset for all its scenarios)."""
         rng, k_episode, k_noise = jax.random.split(rng, 3)
-        layout, target, qpos, qvel = self._new_episode(k_episode)
+        layout, target, qpos, qvel = self._new_episode(k_episode, scenario)
         pipeline_state = self.pipeline_init(qpos, qvel)
         phys = self._physical(qpos, qvel, target, layout.obstacles)
         obs = self._observe(k_noise, phys)
