@@ -9,9 +9,8 @@ first always runs, further ones only on the rare steps where more envs finish, s
 costs ceil(done / reset_slots) rounds rather than a draw for every env, also when the step
 is vmapped over seeds, where a `lax.cond` would compute both branches. Keeping the first
 round inside the loop compiles the reset once, not twice (a quarter less XLA compile time
-for the step on the CPU). The fresh episode of
-env b comes from env b's own key exactly as in `PursuitEnv.step`, so both give identical
-trajectories.
+for the step on the CPU). The fresh episode of env b comes from env b's own key exactly as
+in `PursuitEnv.step`, so both give identical trajectories.
 """
 
 from __future__ import annotations

@@ -122,11 +122,10 @@ def rule_requests(
         want_block = {"mixed": draw_block, "blocking": True, "gate": False, "random": False}
         want_gate = {"mixed": draw_gate, "blocking": False, "gate": True, "random": False}
         return want_block[scenario], want_gate[scenario]
-    mixed = scenario == SCENARIOS.index("mixed")
-    return (
-        jnp.where(mixed, draw_block, scenario == SCENARIOS.index("blocking")),
-        jnp.where(mixed, draw_gate, scenario == SCENARIOS.index("gate")),
-    )
+    named = [rule_requests(name, draw_block, draw_gate) for name in SCENARIOS]
+    block = jnp.stack([jnp.asarray(want_block) for want_block, _ in named])
+    gate = jnp.stack([jnp.asarray(want_gate) for _, want_gate in named])
+    return block[scenario], gate[scenario]
 
 
 def sample_layout(key: Array, params: EnvParams, scenario: Array | None = None) -> Layout:
