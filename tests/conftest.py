@@ -73,9 +73,31 @@ def smoke_run(tmp_path_factory) -> SmokeRun:
     return SmokeRun(workdir, completed)
 
 
+def _shared_scope_group(item: pytest.Item) -> str | None:
+    """The pytest-xdist group a test must share with others, or None to spread it freely.
+
+    Tests of the session-scoped smoke run form one group, so the smoke grid trains once.
+    Tests that use a module-scoped fixture form one group per module: spread over two
+    workers, neighbouring tests of one module start together and both workers build the
+    fixture, compiling the same programs at once, before either is in the compile cache.
+    """
+    fixturenames = getattr(item, "fixturenames", ())
+    if "smoke_run" in fixturenames:
+        return "smoke_run"
+    info = getattr(item, "_fixtureinfo", None)
+    definitions = info.name2fixturedefs.values() if info is not None else ()
+    if any(d.scope == "module" for defs in definitions for d in defs):
+        return item.module.__name__
+    return None
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Under pytest-xdist (`make test` runs `-n 2 --dist loadgroup`), keep every test of the
-    session-scoped smoke run on one worker, so the smoke grid trains once, not once per worker."""
+    """Under pytest-xdist (`make test` runs `-n 2 --dist loadgroup`): group the tests that
+    share a session or module fixture (`_shared_scope_group`), and hand out the `slow` ones
+    first, so that the long units start early and the short tests fill in around them
+    instead of one long unit running alone at the end."""
     for item in items:
-        if "smoke_run" in getattr(item, "fixturenames", ()):
-            item.add_marker(pytest.mark.xdist_group("smoke_run"))
+        group = _shared_scope_group(item)
+        if group is not None:
+            item.add_marker(pytest.mark.xdist_group(group))
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)  # stable

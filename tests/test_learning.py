@@ -10,12 +10,10 @@ import jax.numpy as jnp
 import pytest
 
 from tasrp.config import make_run_config
-from tasrp.env.batched import BatchedPursuitEnv
 from tasrp.train import Trainer, seed_key
 
 ENVS, HORIZON, CHUNK, CHUNKS = 64, 24, 40, 4  # 160 iterations = 245,760 env steps
 EPISODE = 200  # actions per episode, in training and evaluation
-EVAL_ENVS = 64
 # Return an evaluation must gain over the untrained policy's, in the env's reward units
 # (a crash costs 5, closing 1 m on the target earns 5): fixed, not tuned per run.
 MARGIN = 4.0
@@ -41,12 +39,15 @@ def learning_config(algorithm: str):
 
 def make_evaluation(trainer: Trainer):
     """`(state, key) -> mean return`: the undiscounted env return of the first episode of
-    EVAL_ENVS fixed-key envs under the deterministic mean action (the same starts for every
-    policy compared). Compiled once, used before and after training."""
-    batched = BatchedPursuitEnv(trainer.program.env, EVAL_ENVS)
+    each of the ENVS envs that `trainer.init(key)` starts, under the deterministic mean
+    action (the same starts for every policy compared). The starts come from the training
+    init already compiled, and the rollout steps without the auto-reset (`transition`): only
+    the first episode counts, so the fresh-episode draw need not be compiled again."""
+    env = trainer.program.env
+    transition = jax.vmap(env.transition)
 
     @jax.jit
-    def run(params, key):
+    def run(params, env_state):
         def step(carry, _):
             env_state, alive, total = carry
             action = trainer.algorithm.policy(
@@ -54,16 +55,17 @@ def make_evaluation(trainer: Trainer):
                 tasrp.algos.running_stats.normalize(params.obs_stats, env_state.obs),
                 env_state.obs,
             ).mean
-            nxt = batched.step(env_state, action)
-            total = total + alive * jnp.mean(nxt.reward, axis=-1)
+            nxt, _ = transition(env_state, action)
+            # After its first episode an env runs on un-reset: its steps must not count.
+            total = total + jnp.where(alive > 0, jnp.mean(nxt.reward, axis=-1), 0.0)
             return (nxt, alive * (1.0 - nxt.done), total), None
 
-        start = (batched.reset(key), jnp.ones(EVAL_ENVS), jnp.zeros(EVAL_ENVS))
+        start = (env_state, jnp.ones(ENVS), jnp.zeros(ENVS))
         (_, alive, total), _ = jax.lax.scan(step, start, None, length=EPISODE)
         return jnp.mean(total), jnp.max(alive)
 
     def evaluation_return(state, key) -> float:
-        mean_return, still_running = run(trainer.policy_params(state), key)
+        mean_return, still_running = run(trainer.policy_params(state), trainer.init(key).env_state)
         assert float(still_running) == 0.0  # every episode ended within EPISODE actions
         return float(mean_return)
 

@@ -24,9 +24,11 @@ pytestmark = [
 ]
 
 
-def test_a_grid_runs_as_one_ray_task_per_run(tmp_path):
+def test_a_grid_runs_as_one_ray_task_per_run(smoke_run, tmp_path):
     # The smoke grid cut to two seeds of its cheaper algorithm, evaluated in one scenario:
-    # two tasks at once, few programs to compile.
+    # two tasks at once, few programs to compile. Asking for `smoke_run` puts this test
+    # after the smoke grid on its pytest-xdist worker: the grid's MAPPO programs are then in
+    # `make test`'s compile cache and the two tasks load them instead of both compiling them.
     grid = (ROOT / "experiments" / "smoke.yaml").read_text()
     for old, new in (("algorithm: [mappo, tasrp]", "algorithm: [mappo]"),
                      ("seed: [0]", "seed: [0, 1]"),
