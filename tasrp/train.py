@@ -163,13 +163,24 @@ class TrainingProgram:
             raise ValueError("train.curve_every_env_steps too large for the int32 curve window")
 
     def init(self, key: Array) -> TrainState:
-        learner_key, env_key, loop_key = jax.random.split(key, 3)
+        """The state before iteration 0 of the run whose root key is `key`."""
+        return self.init_around(key, self.reset_envs(key))
+
+    def reset_envs(self, key: Array) -> Any:
+        """The batched env state [B] that `init(key)` starts from. It depends on the env
+        and B alone, so runs of different algorithms can share one compiled reset."""
+        env_key = jax.random.split(key, 3)[1]
+        return _strong_types(self.batched_env.reset(env_key))
+
+    def init_around(self, key: Array, env_state: Any) -> TrainState:
+        """`init(key)` given its `reset_envs(key)`: learner, normalisers, loop key, window."""
+        learner_key, _, loop_key = jax.random.split(key, 3)
         obs_size, global_size = self.env.observation_size, self.env.global_state_size
         learner = self.algorithm.init(learner_key, obs_size, global_size + self.num_agents)
         return TrainState(
             learner=learner,
             normalizers=init_normalizers(obs_size, global_size),
-            env_state=_strong_types(self.batched_env.reset(env_key)),
+            env_state=env_state,
             key=loop_key,
             iteration=jnp.zeros((), jnp.int32),
             window=init_window(self.algorithm.metric_names),
@@ -309,8 +320,12 @@ class Trainer:
         self.config = config
         self.program = TrainingProgram(config, env)
         self.algorithm = self.program.algorithm
-        self._init = jax.jit(self.program.init)
-        self._init_seeds = jax.jit(jax.vmap(self.program.init))
+        # The env reset is compiled apart from the learner init: it is the larger program
+        # and the same for every algorithm on one env and batch (the compile cache serves it).
+        self._reset_envs = jax.jit(self.program.reset_envs)
+        self._init_around = jax.jit(self.program.init_around)
+        self._reset_envs_seeds = jax.jit(jax.vmap(self.program.reset_envs))
+        self._init_around_seeds = jax.jit(jax.vmap(self.program.init_around))
         self._chunks: dict[tuple[int, bool], Any] = {}
         self._policy_apply = jax.jit(make_policy_apply(config))
 
@@ -331,11 +346,12 @@ class Trainer:
         return int(iterations) * self.steps_per_iteration
 
     def init(self, key: Array) -> TrainState:
-        return self._init(key)
+        """`TrainingProgram.init(key)`, as two compiled programs (reset, then the rest)."""
+        return self._init_around(key, self._reset_envs(key))
 
     def init_seeds(self, keys: Array) -> TrainState:
         """Initial states of S seeds from keys `[S, 2]`, stacked on a leading axis."""
-        return self._init_seeds(keys)
+        return self._init_around_seeds(keys, self._reset_envs_seeds(keys))
 
     def state_template(self, num_seeds: int | None = None) -> Any:
         """Shapes and dtypes of a state (for `load_checkpoint`), computed without running."""
