@@ -139,6 +139,12 @@ def _strong_types(tree: Any) -> Any:
     return jax.tree_util.tree_map(strong, tree)
 
 
+def _init_keys(key: Array) -> tuple[Array, Array, Array]:
+    """A run's root key -> (learner key, env key, loop key), the split `init` is made of."""
+    learner_key, env_key, loop_key = jax.random.split(key, 3)
+    return learner_key, env_key, loop_key
+
+
 def _all_finite(tree: Any) -> Array:
     leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)]
     return jnp.all(jnp.stack(leaves)) if leaves else jnp.asarray(True)
@@ -169,12 +175,12 @@ class TrainingProgram:
     def reset_envs(self, key: Array) -> Any:
         """The batched env state [B] that `init(key)` starts from. It depends on the env
         and B alone, so runs of different algorithms can share one compiled reset."""
-        env_key = jax.random.split(key, 3)[1]
+        _, env_key, _ = _init_keys(key)
         return _strong_types(self.batched_env.reset(env_key))
 
     def init_around(self, key: Array, env_state: Any) -> TrainState:
         """`init(key)` given its `reset_envs(key)`: learner, normalisers, loop key, window."""
-        learner_key, _, loop_key = jax.random.split(key, 3)
+        learner_key, _, loop_key = _init_keys(key)
         obs_size, global_size = self.env.observation_size, self.env.global_state_size
         learner = self.algorithm.init(learner_key, obs_size, global_size + self.num_agents)
         return TrainState(

@@ -93,9 +93,10 @@ def _shared_scope_group(item: pytest.Item) -> str | None:
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Under pytest-xdist (`make test` runs `-n 2 --dist loadgroup`): group the tests that
-    share a session or module fixture (`_shared_scope_group`), and hand out the `slow` ones
-    first, so that the long units start early and the short tests fill in around them
-    instead of one long unit running alone at the end."""
+    share a session or module fixture (`_shared_scope_group`), and put the `slow` tests
+    first. xdist hands out groups by their number of tests and keeps collection order among
+    units of one size, so the sort puts the slow ungrouped tests ahead of the quick ones:
+    the quick ones fill in at the end instead of a long one running alone there."""
     for item in items:
         group = _shared_scope_group(item)
         if group is not None:
