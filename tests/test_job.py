@@ -18,6 +18,7 @@ import pytest
 
 from tasrp.config import make_run_config, program_config
 from tasrp.evaluate import evaluate_checkpoint, load_trajectory
+from tasrp.grid import expand, load_grid
 from tasrp.job import (
     CHECKPOINT_NAME,
     Throughput,
@@ -29,33 +30,30 @@ from tasrp.job import (
 from tasrp.jobs import EvaluationRow, JobContext, JobStopped
 from tasrp.train import load_checkpoint
 
-ENVS, HORIZON = 4, 4
-STEPS_PER_ITERATION = ENVS * HORIZON
-ITERATIONS = 4
-SCENARIOS = ("random", "gate")
-ROUNDS, INSTANCES = 2, 8
+# The smoke grid's MAPPO run: its training and evaluation programs are in the suite's
+# compile cache once the smoke grid has run, and the module runs after it (`usefixtures`
+# puts it on the smoke grid's xdist worker), so it loads them instead of compiling.
+SMOKE_SPEC = load_grid(Path(__file__).resolve().parent.parent / "experiments" / "smoke.yaml").spec
+pytestmark = pytest.mark.usefixtures("smoke_run")
 
 
 def tiny_config(seed=3, **train):
-    return make_run_config(
-        "mappo",
-        seed=seed,
-        env={"episode_actions": 40},
-        train={
-            "num_envs": ENVS,
-            "rollout_length": HORIZON,
-            "num_minibatches": 2,
-            "update_epochs": 1,
-            "total_env_steps": ITERATIONS * STEPS_PER_ITERATION,
-            "hidden_sizes": [16, 16],
-            "curve_every_env_steps": 2 * STEPS_PER_ITERATION,  # chunks of 2 iterations
-            **train,
-        },
-        eval={"rounds": ROUNDS, "instances": INSTANCES, "scenarios": list(SCENARIOS)},
-    )
+    """The smoke grid's MAPPO cell at `seed`, with `train` overrides."""
+    spec = SMOKE_SPEC.model_copy(update={
+        "base": SMOKE_SPEC.base.model_copy(update={"train": {**SMOKE_SPEC.base.train, **train}}),
+        "grid": SMOKE_SPEC.grid.model_copy(update={"algorithm": ["mappo"], "seed": [seed]}),
+    })
+    (cell,) = expand(spec)
+    return cell.config
 
 
 CONFIG = tiny_config()
+STEPS_PER_ITERATION = CONFIG.train.steps_per_iteration  # 16 envs x 24 = 384
+ITERATIONS = CONFIG.train.num_iterations  # 3, one a chunk (the curve cadence)
+SCENARIOS = CONFIG.eval.scenarios
+ROUNDS, INSTANCES = CONFIG.eval.rounds, CONFIG.eval.instances
+assert ITERATIONS == 3 and chunk_iterations(CONFIG) == 1, "the tests follow 3 chunks of 1"
+FIRST, SECOND, LAST = STEPS_PER_ITERATION, 2 * STEPS_PER_ITERATION, 3 * STEPS_PER_ITERATION
 
 
 @dataclass
@@ -125,8 +123,9 @@ def test_recorder_satisfies_the_job_contract(tmp_path):
 
 
 def test_chunk_size_follows_the_curve_cadence_or_the_config():
-    assert chunk_iterations(CONFIG) == 2
-    assert chunk_iterations(tiny_config(iterations_per_chunk=3)) == 3
+    assert chunk_iterations(CONFIG) == 1
+    assert chunk_iterations(tiny_config(curve_every_env_steps=2 * STEPS_PER_ITERATION)) == 2
+    assert chunk_iterations(tiny_config(iterations_per_chunk=2)) == 2
     assert chunk_iterations(tiny_config(iterations_per_chunk=50)) == ITERATIONS
     assert chunk_iterations(tiny_config(curve_every_env_steps=1)) == 1
     # Paper sizes: 1,048,576 / (1024 x 24) = 42.7 -> 43 iterations a chunk.
@@ -145,7 +144,7 @@ def test_throughput_leaves_out_compiling_chunks():
 def test_run_writes_curves_checkpoint_evaluations_and_artifacts(uninterrupted):
     ctx = uninterrupted
     assert {metric for _, metric, _ in ctx.curves} >= {"episodes", "lambda_c"}
-    assert sorted({step for step, _, _ in ctx.curves}) == [32, 64]  # one point per chunk
+    assert sorted({step for step, _, _ in ctx.curves}) == [FIRST, SECOND, LAST]  # one a chunk
     state = final_state(ctx.checkpoint_dir)
     assert int(state.iteration) == ITERATIONS
     assert [(r.scenario, r.round) for r in ctx.evaluations] == [
@@ -153,7 +152,7 @@ def test_run_writes_curves_checkpoint_evaluations_and_artifacts(uninterrupted):
     ]
     assert all(r.instances == INSTANCES for r in ctx.evaluations)
     kinds = sorted(kind for kind, _ in ctx.artifacts)
-    assert kinds == ["checkpoint", "trajectory", "trajectory"]
+    assert kinds == ["checkpoint"] + ["trajectory"] * len(SCENARIOS)
     for kind, path in ctx.artifacts:
         if kind == "trajectory":
             trajectory = load_trajectory(path)
@@ -166,16 +165,16 @@ def test_run_writes_curves_checkpoint_evaluations_and_artifacts(uninterrupted):
 
 def test_progress_is_monotone_and_ends_at_the_budget(uninterrupted):
     steps = [p[0] for p in uninterrupted.progress]
-    assert steps == [32, 64]
-    assert all(total == ITERATIONS * STEPS_PER_ITERATION for _, total, _ in uninterrupted.progress)
+    assert steps == [FIRST, SECOND, LAST]
+    assert all(total == LAST for _, total, _ in uninterrupted.progress)
     assert all(rate > 0 for _, _, rate in uninterrupted.progress)
 
 
 def test_stopped_and_resumed_run_equals_the_uninterrupted_one(uninterrupted, stopped_and_resumed):
     stopped, after_stop, resumed = stopped_and_resumed
-    assert int(after_stop.iteration) == 2  # stopped after the first chunk, checkpoint saved
-    assert stopped.evaluations == [] and stopped.progress == [(32, 64, stopped.progress[0][2])]
-    assert [p[0] for p in resumed.progress] == [64]  # continued, did not start over
+    assert int(after_stop.iteration) == 1  # stopped after the first chunk, checkpoint saved
+    assert stopped.evaluations == [] and stopped.progress == [(FIRST, LAST, stopped.progress[0][2])]
+    assert [p[0] for p in resumed.progress] == [SECOND, LAST]  # continued, did not start over
     a = jax.tree_util.tree_leaves(final_state(uninterrupted.checkpoint_dir))
     b = jax.tree_util.tree_leaves(final_state(resumed.checkpoint_dir))
     assert len(a) == len(b)
@@ -206,8 +205,8 @@ def test_another_seed_reuses_the_compiled_trainer_and_trains_differently(
     with pytest.raises(JobStopped):
         execute_run(other, ctx)
     mine = final_state(tmp_path)
-    seed3 = stopped_and_resumed[1]  # seed 3 after the same 2 iterations
-    assert int(mine.iteration) == int(seed3.iteration) == 2
+    seed3 = stopped_and_resumed[1]  # seed 3 after the same iteration
+    assert int(mine.iteration) == int(seed3.iteration) == 1
     pairs = zip(jax.tree_util.tree_leaves(mine.learner.actor_params),
                 jax.tree_util.tree_leaves(seed3.learner.actor_params), strict=True)
     assert not all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in pairs)
@@ -261,20 +260,22 @@ def test_a_seed_group_trains_each_member_as_it_would_train_alone(
             final_state(alone.checkpoint_dir)
         )
         assert len(got) == len(want)
-        for x, y in zip(got, want, strict=True):  # batched matmuls may sum in another order
-            np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-5)
+        # Batched matmuls may sum in another order; over the smoke run's 24 updates the
+        # parameters drift apart by up to ~2e-4 relative (seeds 3 and 4 differ by O(1)).
+        for x, y in zip(got, want, strict=True):
+            np.testing.assert_allclose(x, y, rtol=1e-3, atol=1e-5)
         mine, theirs = curve_values(member), curve_values(alone)
-        assert sorted(mine) == sorted(theirs) and {s for s, _ in mine} == {32, 64}
+        assert sorted(mine) == sorted(theirs) and {s for s, _ in mine} == {FIRST, SECOND, LAST}
         for key, value in theirs.items():
             assert mine[key] == pytest.approx(value, rel=1e-3, abs=1e-5, nan_ok=True), key
-        assert [p[:2] for p in member.progress] == [(32, 64), (64, 64)]
+        assert [p[:2] for p in member.progress] == [(FIRST, LAST), (SECOND, LAST), (LAST, LAST)]
         assert [(r.scenario, r.round) for r in member.evaluations] == [
             (r.scenario, r.round) for r in alone.evaluations
         ]
-        assert sorted(kind for kind, _ in member.artifacts) == ["checkpoint", "trajectory",
-                                                               "trajectory"]
+        kinds = sorted(kind for kind, _ in member.artifacts)
+        assert kinds == ["checkpoint"] + ["trajectory"] * len(SCENARIOS)
         assert all(path.parent == member.checkpoint_dir for _, path in member.artifacts)
-    assert (2, 2) in _cached_trainer(program_config(CONFIG)).sizes_run  # the vmapped program
+    assert (1, 2) in _cached_trainer(program_config(CONFIG)).sizes_run  # the vmapped program
     seed3, seed4 = (leaves(final_state(m.checkpoint_dir)) for m in group)
     assert not all(np.array_equal(x, y) for x, y in zip(seed3, seed4, strict=True))
 
@@ -283,10 +284,10 @@ def test_a_stopped_and_resumed_seed_group_equals_the_uninterrupted_group(
     group, group_stopped_and_resumed
 ):
     stopped, after_stop, resumed = group_stopped_and_resumed
-    assert [int(s.iteration) for s in after_stop] == [2, 2]  # both saved after chunk 1
+    assert [int(s.iteration) for s in after_stop] == [1, 1]  # both saved after chunk 1
     assert all(ctx.evaluations == [] for ctx in stopped)
-    assert [[p[0] for p in ctx.progress] for ctx in stopped] == [[32], [32]]
-    assert [[p[0] for p in ctx.progress] for ctx in resumed] == [[64], [64]]
+    assert [[p[0] for p in ctx.progress] for ctx in stopped] == [[FIRST], [FIRST]]
+    assert [[p[0] for p in ctx.progress] for ctx in resumed] == [[SECOND, LAST]] * 2
     for whole, first, second in zip(group, stopped, resumed, strict=True):
         for x, y in zip(leaves(final_state(whole.checkpoint_dir)),
                         leaves(final_state(second.checkpoint_dir)), strict=True):
@@ -305,7 +306,7 @@ def test_a_partner_at_another_iteration_is_released_untouched(
     partner.checkpoint_dir.mkdir()
     lead.checkpoint_dir.mkdir()
     saved = partner.checkpoint_dir / CHECKPOINT_NAME
-    save_checkpoint(saved, group_stopped_and_resumed[1][1])  # seed 4 at iteration 2
+    save_checkpoint(saved, group_stopped_and_resumed[1][1])  # seed 4 at iteration 1
     before = saved.read_bytes()
     reports = []
     outcomes = execute_group(
@@ -313,7 +314,7 @@ def test_a_partner_at_another_iteration_is_released_untouched(
         on_outcome=lambda i, outcome: reports.append((i, outcome, len(lead.calls))),
     )
     assert outcomes[0] is None
-    assert isinstance(outcomes[1], JobStopped) and "iteration 2" in str(outcomes[1])
+    assert isinstance(outcomes[1], JobStopped) and "iteration 1" in str(outcomes[1])
     assert reports[0] == (1, outcomes[1], 0)  # given back before the lead trained
     assert reports[1][:2] == (0, None) and len(reports) == 2
     assert partner.calls == [] and saved.read_bytes() == before
