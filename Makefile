@@ -9,16 +9,17 @@ export XLA_FLAGS ?= --xla_cpu_enable_concurrency_optimized_scheduler=false
 
 # uv resolves the same versions as pip from pyproject.toml and installs them in about a
 # sixth of the time (13 s against 80 s for '.[dev,ray]' on a 2-core machine like CI, no cache).
+UV_INSTALL := $(BIN)/uv pip install --quiet --python $(BIN)/python
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet uv
-	$(BIN)/uv pip install --quiet --python $(BIN)/python -e '.[dev]'
+	$(UV_INSTALL) -e '.[dev]'
 	touch $(STAMP)
 
 # The tests also run the Ray executor in local mode (tests/test_ray_executor.py).
 TEST_STAMP := $(VENV)/.installed-test
 $(TEST_STAMP): $(STAMP)
-	$(BIN)/uv pip install --quiet --python $(BIN)/python -e '.[dev,ray]'
+	$(UV_INSTALL) -e '.[dev,ray]'
 	touch $(TEST_STAMP)
 
 venv: $(STAMP)
