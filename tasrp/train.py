@@ -275,13 +275,16 @@ def make_train(config: RunConfig, env: Any = None) -> Callable[[Array], tuple[Tr
 
 def make_policy_apply(config: RunConfig) -> Callable[[PolicyParams, Array], Array]:
     """Deterministic evaluation policy: (PolicyParams, obs [..., A, O]) -> mean action
-    [..., A, act] (unclipped; the environment clips)."""
+    [..., A, act] (unclipped; the environment clips).
+
+    Jitted, so every caller (the trainer, `evaluate_checkpoint`) traces the same nested
+    program into an evaluation rollout and the compile cache serves them all."""
     algorithm = build_algorithm(config)
 
     def policy_apply(params: PolicyParams, obs: Array) -> Array:
         return algorithm.policy(params.actor_params, normalize(params.obs_stats, obs), obs).mean
 
-    return policy_apply
+    return jax.jit(policy_apply)
 
 
 def load_policy(path: Any, config: RunConfig) -> PolicyParams:
@@ -333,7 +336,7 @@ class Trainer:
         self._reset_envs_seeds = jax.jit(jax.vmap(self.program.reset_envs))
         self._init_around_seeds = jax.jit(jax.vmap(self.program.init_around))
         self._chunks: dict[tuple[int, bool], Any] = {}
-        self._policy_apply = jax.jit(make_policy_apply(config))
+        self._policy_apply = make_policy_apply(config)
 
     @property
     def steps_per_iteration(self) -> int:

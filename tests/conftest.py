@@ -8,6 +8,7 @@ from collections.abc import Iterator
 
 import pytest
 from dbfixtures import POSTGRES_ENV, reset_postgres
+from entrypoint import SMOKE_GRID, run_tasrp
 
 from tasrp.store.database import Database, open_database
 
@@ -57,18 +58,10 @@ def smoke_run(tmp_path_factory) -> SmokeRun:
     Training and evaluating the smoke grid is the slowest thing the suite does (minutes of
     MJX compiles on 2 cores), so the platform and report end-to-end tests share one run.
     """
-    import subprocess
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parent.parent
     workdir = tmp_path_factory.mktemp("smoke-grid")
-    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    env.pop("TASRP_DB", None)
-    env.pop("TASRP_CHECKPOINTS", None)
-    completed = subprocess.run(
-        [str(root / ".venv" / "bin" / "tasrp"), "run", str(root / "experiments" / "smoke.yaml"),
-         "--db", "results.db", "--workers", "2", "--json"],
-        cwd=workdir, env=env, capture_output=True, text=True, timeout=1800,
+    completed = run_tasrp(
+        "run", str(SMOKE_GRID), "--db", "results.db", "--workers", "2", "--json",
+        cwd=workdir, timeout=1800,
     )
     return SmokeRun(workdir, completed)
 

@@ -9,6 +9,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 TASRP = ROOT / ".venv" / "bin" / "tasrp"
+# The tiny grid the suite trains once (conftest.smoke_run) and that CLI tests edit copies of.
+SMOKE_GRID = ROOT / "experiments" / "smoke.yaml"
 
 
 def cli_env(extra: dict[str, str] | None = None) -> dict[str, str]:

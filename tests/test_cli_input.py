@@ -10,9 +10,9 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
-from entrypoint import ROOT, TASRP, run_tasrp
+from entrypoint import SMOKE_GRID, TASRP, run_tasrp
 
-SMOKE = (ROOT / "experiments" / "smoke.yaml").read_text()
+SMOKE = SMOKE_GRID.read_text()
 
 pytestmark = [
     pytest.mark.slow,

@@ -13,8 +13,8 @@ import tarfile
 from pathlib import Path
 
 from devicestate import device_state
+from entrypoint import ROOT
 
-ROOT = Path(__file__).resolve().parent.parent
 OTHER = "b" * 64  # a run of another grid, left in the work folder by an earlier slice
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
-from entrypoint import ROOT
+from entrypoint import SMOKE_GRID
 
 from tasrp.config import make_run_config, program_config
 from tasrp.evaluate import evaluate_checkpoint, load_trajectory
@@ -34,7 +34,7 @@ from tasrp.train import load_checkpoint
 # The smoke grid's MAPPO run: its training and evaluation programs are in the suite's
 # compile cache once the smoke grid has run, and the module runs after it (`usefixtures`
 # puts it on the smoke grid's xdist worker), so it loads them instead of compiling.
-SMOKE_SPEC = load_grid(ROOT / "experiments" / "smoke.yaml").spec
+SMOKE_SPEC = load_grid(SMOKE_GRID).spec
 pytestmark = pytest.mark.usefixtures("smoke_run")
 
 

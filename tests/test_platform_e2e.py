@@ -19,13 +19,12 @@ import time
 from pathlib import Path
 
 import pytest
-from entrypoint import ROOT, TASRP, cli_env, run_tasrp
+from entrypoint import SMOKE_GRID, TASRP, cli_env, run_tasrp
 from sqlalchemy import func, select
 
 from tasrp.store.database import open_database
 from tasrp.store.schema import Artifact, Curve, Evaluation, Run
 
-SMOKE = ROOT / "experiments" / "smoke.yaml"
 SCENARIOS = ("random", "blocking", "gate")
 
 pytestmark = [
@@ -82,7 +81,7 @@ def test_run_status_export_on_the_smoke_grid(smoke_run):
     assert "jax" in details["package_versions"]
     assert {a["kind"] for a in details["artifacts"]} >= {"checkpoint", "trajectory"}
 
-    again = _tasrp("run", str(SMOKE), "--db", "results.db", "--json", cwd=tmp_path)
+    again = _tasrp("run", str(SMOKE_GRID), "--db", "results.db", "--json", cwd=tmp_path)
     assert again.returncode == 0, again.stderr[-3000:]
     assert json.loads(again.stdout)["added"] == 0
     rerun = json.loads(_tasrp("status", "--db", "results.db", "--json", cwd=tmp_path).stdout)
@@ -119,7 +118,7 @@ def _worker(tmp_path: Path, name: str) -> subprocess.Popen[bytes]:
 
 def test_sigkilled_worker_is_replaced_and_the_run_resumes_from_its_checkpoint(tmp_path):
     grid = (
-        SMOKE.read_text()
+        SMOKE_GRID.read_text()
         .replace("[mappo, tasrp]", "[mappo]")
         .replace("max_attempts: 2", "max_attempts: 3")
     )

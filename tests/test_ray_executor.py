@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from entrypoint import ROOT, TASRP, run_tasrp
+from entrypoint import SMOKE_GRID, TASRP, run_tasrp
 from sqlalchemy import select
 
 from tasrp.store.database import open_database
@@ -29,7 +29,7 @@ def test_a_grid_runs_as_one_ray_task_per_run(smoke_run, tmp_path):
     # two tasks at once, few programs to compile. Asking for `smoke_run` puts this test
     # after the smoke grid on its pytest-xdist worker: the grid's MAPPO programs are then in
     # `make test`'s compile cache and the two tasks load them instead of both compiling them.
-    grid = (ROOT / "experiments" / "smoke.yaml").read_text()
+    grid = SMOKE_GRID.read_text()
     for old, new in (("algorithm: [mappo, tasrp]", "algorithm: [mappo]"),
                      ("seed: [0]", "seed: [0, 1]"),
                      ("scenarios: [random, blocking, gate]", "scenarios: [random]")):
