@@ -1,5 +1,5 @@
-"""The real `tasrp` console script, run as a user would (tests of the CLI, the platform
-end to end and the Ray executor)."""
+"""The repository's paths, and the real `tasrp` console script run as a user would (tests
+of the CLI, the platform end to end and the Ray executor)."""
 
 from __future__ import annotations
 

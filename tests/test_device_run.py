@@ -13,7 +13,7 @@ import tarfile
 from pathlib import Path
 
 from devicestate import device_state
-from entrypoint import ROOT
+from entrypoint import ROOT, SMOKE_GRID
 
 OTHER = "b" * 64  # a run of another grid, left in the work folder by an earlier slice
 
@@ -48,8 +48,8 @@ def _slice(tmp_path: Path, work: Path, *state_name: str) -> tuple[list[str], dic
     }
     env.pop("TASRP_DB", None)
     completed = subprocess.run(
-        ["bash", str(ROOT / "scripts" / "device_run.sh"), "experiments/smoke.yaml", "120", "1",
-         "1", *state_name],
+        ["bash", str(ROOT / "scripts" / "device_run.sh"), str(SMOKE_GRID.relative_to(ROOT)),
+         "120", "1", "1", *state_name],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
     )
     assert completed.returncode == 0, completed.stderr

@@ -10,8 +10,7 @@ import sys
 from pathlib import Path
 
 from devicestate import device_state
-
-ROOT = Path(__file__).resolve().parent.parent
+from entrypoint import ROOT
 
 
 def _work(tmp_path: Path) -> tuple[Path, bytes]:

@@ -11,11 +11,11 @@ import copy
 import json
 import math
 import statistics
-from pathlib import Path
 
 import pandas as pd
 import pytest
 import typer
+from entrypoint import SMOKE_GRID
 from reportdb import add_done_run, build_fixture_database
 from typer.testing import CliRunner
 
@@ -388,7 +388,7 @@ def test_run_smoke_reports_a_smoke_run_that_did_not_finish(cli, tmp_path):
     """The smoke grid goes through the real `tasrp run` in a subprocess; a grid it rejects
     (exit 2 there) makes the gate exit 1 with that output, and no baseline is written."""
     grid = tmp_path / "bad-smoke.yaml"
-    smoke = (Path(__file__).resolve().parent.parent / "experiments" / "smoke.yaml").read_text()
+    smoke = SMOKE_GRID.read_text()
     grid.write_text(smoke.replace("[mappo, tasrp]", "[mappo, ppo]"))
     path = tmp_path / "ci.json"
     result = _check(cli, path, "--run-smoke", "--smoke-grid", grid, "--update")

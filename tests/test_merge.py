@@ -11,18 +11,16 @@ from pathlib import Path
 
 import pytest
 from devicestate import device_state
+from entrypoint import ROOT, TASRP
 
 from tasrp.report.data import load_report_data
-
-ROOT = Path(__file__).resolve().parent.parent
-TASRP = str(ROOT / ".venv" / "bin" / "tasrp")
 
 pytestmark = pytest.mark.slow
 
 
 def tasrp(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [TASRP, *args], cwd=cwd, capture_output=True, text=True, timeout=300,
+        [str(TASRP), *args], cwd=cwd, capture_output=True, text=True, timeout=300,
         env={"PATH": "/usr/bin:/bin", "JAX_PLATFORMS": "cpu"},
     )
 

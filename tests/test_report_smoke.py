@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import json
 import subprocess
-from pathlib import Path
 
 import matplotlib.image
 import pandas as pd
 import pytest
 import typer
+from entrypoint import ROOT, TASRP
 from reportdb import parse_markdown_table
 from typer.testing import CliRunner
 
@@ -22,7 +22,6 @@ from tasrp.report import build
 from tasrp.report.cli import check_command
 from tasrp.report.data import load_report_data
 
-ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ("random", "blocking", "gate")
 
 pytestmark = [
@@ -114,7 +113,7 @@ def test_the_versioned_ci_baseline_passes_on_this_commits_smoke_run(smoke_db):
     """The CI metric gate: `tasrp check registry/baselines/ci.json` (the real entry point) on
     the smoke grid this session trained afresh; a regression past a tolerance fails here."""
     checked = subprocess.run(
-        [str(ROOT / ".venv" / "bin" / "tasrp"), "check", str(ROOT / "registry/baselines/ci.json"),
+        [str(TASRP), "check", str(ROOT / "registry/baselines/ci.json"),
          "--db", smoke_db],
         capture_output=True, text=True, timeout=600, check=False,
     )
