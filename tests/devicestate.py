@@ -4,9 +4,10 @@ the tests of the state packed between device commands."""
 from __future__ import annotations
 
 import importlib.util
-from pathlib import Path
 
-_SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "device_state.py"
+from entrypoint import ROOT
+
+_SCRIPT = ROOT / "scripts" / "device_state.py"
 _spec = importlib.util.spec_from_file_location("device_state", _SCRIPT)
 device_state = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(device_state)

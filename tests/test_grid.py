@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
+from entrypoint import ROOT, SMOKE_GRID
 
 from tasrp.config import TrainConfig, make_run_config
 from tasrp.grid import GridSpecError, config_from_json, expand, load_grid, parse_spec, spec_key
 
-EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
+EXPERIMENTS = ROOT / "experiments"
 
 GOOD = """
 name: tiny
@@ -121,7 +120,7 @@ def test_paper_grids_share_their_common_runs():
 
 
 def test_smoke_budget_is_three_iterations():
-    config = load_grid(EXPERIMENTS / "smoke.yaml").cells[0].config
+    config = load_grid(SMOKE_GRID).cells[0].config
     assert config.train.steps_per_iteration == 16 * 24
     assert config.train.num_iterations == 3
 

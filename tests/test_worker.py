@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 from dbfixtures import tiny_grid
+from entrypoint import ROOT
 from sqlalchemy import select, update
 
 from tasrp.executors import (
@@ -238,7 +239,7 @@ def test_visible_gpus_follow_cuda_visible_devices(monkeypatch):
 
 def test_provenance_records_this_checkout_and_its_packages():
     head = subprocess.run(
-        ["git", "-C", str(Path(__file__).parent), "rev-parse", "HEAD"],
+        ["git", "-C", str(ROOT), "rev-parse", "HEAD"],
         capture_output=True, text=True, check=True,
     ).stdout.strip()
     record = capture(with_device=False)
