@@ -30,7 +30,13 @@ import numpy as np
 
 from tasrp.config import EvalConfig, RunConfig, program_config
 from tasrp.evaluate import EvaluationResult, evaluate_policies, save_trajectory
-from tasrp.jobs import JobContext, JobStopped, LeaseLost
+from tasrp.jobs import (
+    CHECKPOINT_ARTIFACT,
+    TRAJECTORY_ARTIFACT,
+    JobContext,
+    JobStopped,
+    LeaseLost,
+)
 from tasrp.train import (
     Trainer,
     TrainingDivergedError,
@@ -318,10 +324,10 @@ def finish_runs(
 
 
 def _record_evaluation(ctx: JobContext, result: EvaluationResult) -> None:
-    ctx.write_artifact("checkpoint", checkpoint_path(ctx.checkpoint_dir))
+    ctx.write_artifact(CHECKPOINT_ARTIFACT, checkpoint_path(ctx.checkpoint_dir))
     for scenario, trajectory in result.trajectories.items():
         written = save_trajectory(trajectory_path(ctx.checkpoint_dir, scenario), trajectory)
-        ctx.write_artifact("trajectory", written)
+        ctx.write_artifact(TRAJECTORY_ARTIFACT, written)
     ctx.write_evaluations(result.rows)
     ctx.heartbeat()
 

@@ -18,6 +18,11 @@ from typing import Any, Protocol, runtime_checkable
 
 from tasrp.config import VALIDATION_SCENARIOS
 
+# The artifact kinds a run records through `JobContext.write_artifact`: its final checkpoint,
+# and one evaluation trajectory per validation scenario (read back by reports and `tasrp merge`).
+CHECKPOINT_ARTIFACT = "checkpoint"
+TRAJECTORY_ARTIFACT = "trajectory"
+
 
 class LeaseLost(RuntimeError):  # noqa: N818 - the name the job contract uses
     """This worker no longer holds the run (its lease expired and another worker took it)."""

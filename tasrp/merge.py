@@ -23,6 +23,7 @@ from typing import Any
 
 from sqlalchemy import delete, insert, select
 
+from tasrp.jobs import TRAJECTORY_ARTIFACT
 from tasrp.results import file_sha256
 from tasrp.store.database import Database
 from tasrp.store.schema import (
@@ -34,8 +35,6 @@ from tasrp.store.schema import (
     ExperimentRun,
     Run,
 )
-
-TRAJECTORY_KIND = "trajectory"
 
 
 class MergeError(RuntimeError):
@@ -143,7 +142,7 @@ def merge_database(
             artifacts = list(
                 session.scalars(
                     select(Artifact).where(
-                        Artifact.run_id == run.id, Artifact.kind == TRAJECTORY_KIND
+                        Artifact.run_id == run.id, Artifact.kind == TRAJECTORY_ARTIFACT
                     )
                 )
             )

@@ -40,6 +40,7 @@ from sqlalchemy import select
 
 from tasrp.config import VALIDATION_SCENARIOS
 from tasrp.env.params import EnvParams
+from tasrp.jobs import TRAJECTORY_ARTIFACT
 from tasrp.report.figures import LayoutView, TrajectoryView
 from tasrp.report.tables import ATTEMPT_LIST_SEPARATOR
 from tasrp.results import file_sha256
@@ -55,7 +56,6 @@ from tasrp.store.schema import (
 )
 
 DONE = "done"
-TRAJECTORY_KIND = "trajectory"
 # Arrays every trajectory artifact must hold: UAV positions [T, 2, 3], target [T, 3],
 # obstacles [M, 5] (x, y, radius, height, active), all in metres, and the validation
 # scenario. The evaluation's files (tasrp.evaluate.save_trajectory) also carry `format`,
@@ -311,7 +311,7 @@ def read_trajectories(
     query = (
         select(Artifact.run_id, Artifact.path, Artifact.sha256, Run.config_json)
         .join(Run, Run.id == Artifact.run_id)
-        .where(Artifact.kind == TRAJECTORY_KIND, Run.status == DONE)
+        .where(Artifact.kind == TRAJECTORY_ARTIFACT, Run.status == DONE)
         .order_by(Artifact.run_id, Artifact.path)
     )
     with db.session(write=False) as session:
