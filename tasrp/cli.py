@@ -452,10 +452,10 @@ def runs_list(
     Example: tasrp runs list --experiment paper-main --algorithm tasrp --status done
     """
     from tasrp.export import run_rows
-    from tasrp.progress import STATUSES
+    from tasrp.store.schema import RUN_STATUSES
 
-    if run_status is not None and run_status not in STATUSES:
-        _fail(f"--status {run_status!r}: allowed: one of {list(STATUSES)}", EXIT_BAD_INPUT)
+    if run_status is not None and run_status not in RUN_STATUSES:
+        _fail(f"--status {run_status!r}: allowed: one of {list(RUN_STATUSES)}", EXIT_BAD_INPUT)
     database = _open(db)
     filters = {"status": run_status, "algorithm": algorithm, "scenario": scenario,
                "noise": noise, "seed": seed}

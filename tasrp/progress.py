@@ -15,9 +15,7 @@ from sqlalchemy import func, select
 
 from tasrp.store.clock import db_epoch
 from tasrp.store.database import Database
-from tasrp.store.schema import Experiment, ExperimentRun, Run
-
-STATUSES = ("queued", "running", "done", "failed")
+from tasrp.store.schema import RUN_STATUSES, Experiment, ExperimentRun, Run
 
 
 @dataclass(frozen=True)
@@ -62,7 +60,7 @@ class StatusSnapshot:
     runs: tuple[RunProgress, ...]
 
     def counts(self) -> dict[str, int]:
-        total = {status: 0 for status in STATUSES}
+        total = {status: 0 for status in RUN_STATUSES}
         for run in self.runs:
             total[run.status] += 1
         return total
@@ -111,7 +109,7 @@ def read_status(db: Database, experiment: str | None = None) -> StatusSnapshot:
                 Experiment, Experiment.id == ExperimentRun.experiment_id
             ).where(Experiment.name == experiment)
         rows = session.execute(query).all()
-    experiments = {name: {status: 0 for status in STATUSES} for name in names}
+    experiments = {name: {status: 0 for status in RUN_STATUSES} for name in names}
     for name, status, count in per_experiment:
         experiments[name][status] = count
     runs = tuple(
@@ -164,10 +162,10 @@ def experiments_table(snapshot: StatusSnapshot) -> Any:
     from rich.table import Table
 
     table = Table(title="experiments")
-    for column in ("experiment", *STATUSES, "total"):
+    for column in ("experiment", *RUN_STATUSES, "total"):
         table.add_column(column, justify="left" if column == "experiment" else "right")
     for name, counts in snapshot.experiments.items():
-        table.add_row(name, *(str(counts[s]) for s in STATUSES), str(sum(counts.values())))
+        table.add_row(name, *(str(counts[s]) for s in RUN_STATUSES), str(sum(counts.values())))
     return table
 
 

@@ -24,7 +24,7 @@ from sqlalchemy.orm import Session
 from tasrp.jobs import LeaseLost
 from tasrp.store.clock import db_epoch
 from tasrp.store.database import Database
-from tasrp.store.schema import Attempt, Experiment, ExperimentRun, Run
+from tasrp.store.schema import RUN_STATUSES, Attempt, Experiment, ExperimentRun, Run
 
 if TYPE_CHECKING:
     from tasrp.grid import Grid
@@ -511,7 +511,7 @@ def status_counts(db: Database, experiment: int | None = None) -> dict[str, int]
         query = query.where(_in_experiment(experiment))
     with db.session(write=False) as session:
         counts = dict(session.execute(query).all())
-    return {status: counts.get(status, 0) for status in ("queued", "running", "done", "failed")}
+    return {status: counts.get(status, 0) for status in RUN_STATUSES}
 
 
 ATTEMPT_PROVENANCE = ("git_commit", "git_dirty", "python_version", "device_kind", "device_name")
