@@ -35,10 +35,16 @@ demo: $(STAMP)
 # (tests/conftest.py), so it trains once. Most of the suite's time is XLA compiling: the
 # tests, their worker subprocesses and the smoke grid share one persistent compilation
 # cache, fresh for each `make test` (a program compiled once is loaded, not rebuilt).
+# LLVM optimisation level 1 instead of XLA's default 3 compiles the suite's programs 13-30 %
+# faster and runs them within a tenth of the default's speed (docs/BENCHMARKS.md
+# "compile_opt_level");
+# floats may differ from a default build in the last bits, so every equality a test checks
+# is between two programs of the same build. `make demo` and the GPU keep the default.
 TEST_WORKERS ?= 2
+TEST_XLA_FLAGS := $(XLA_FLAGS) --xla_backend_optimization_level=1
 test: $(TEST_STAMP)
 	@cache=$$(mktemp -d -t tasrp-jax-cache.XXXXXX); \
-	JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=$$cache \
+	JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=$$cache XLA_FLAGS="$(TEST_XLA_FLAGS)" \
 	  $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup; \
 	status=$$?; rm -rf "$$cache"; exit $$status
 
