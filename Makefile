@@ -37,9 +37,9 @@ demo: $(STAMP)
 # cache, fresh for each `make test` (a program compiled once is loaded, not rebuilt).
 # LLVM optimisation level 1 instead of XLA's default 3 compiles the suite's programs 13-30 %
 # faster and runs them within a tenth of the default's speed (docs/BENCHMARKS.md
-# "compile_opt_level");
-# floats may differ from a default build in the last bits, so every equality a test checks
-# is between two programs of the same build. `make demo` and the GPU keep the default.
+# "compile_opt_level"). Floats may differ from a default build in the last bits, so every
+# equality a test checks is between two programs of the same build. `make demo` and the
+# GPU keep the default.
 TEST_WORKERS ?= 2
 TEST_XLA_FLAGS := $(XLA_FLAGS) --xla_backend_optimization_level=1
 test: $(TEST_STAMP)

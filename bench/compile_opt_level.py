@@ -21,15 +21,15 @@ import time
 
 from bench.common import provenance, write_result
 
-CPU_HANG_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
-
 
 def measure_here(algorithm: str, num_envs: int, iterations: int) -> dict:
     """Compile and run times in this process (its XLA flags already set)."""
+    import tasrp  # noqa: F401  (adds the CPU hang flag to XLA_FLAGS before jax starts)
+
+    # isort: split
     import jax
     import numpy as np
 
-    import tasrp  # noqa: F401  (sets the CPU XLA flag before the jax backend starts)
     from tasrp.config import make_run_config
     from tasrp.train import Trainer, seed_key
 
@@ -58,11 +58,12 @@ def measure_here(algorithm: str, num_envs: int, iterations: int) -> dict:
 
 
 def measure_level(algorithm: str, level: int, num_envs: int, iterations: int) -> dict:
-    """`measure_here` in a fresh process under `--xla_backend_optimization_level=level`."""
+    """`measure_here` in a fresh process under `--xla_backend_optimization_level=level`
+    (and the CPU hang flag, which `import tasrp` adds)."""
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_COMPILATION_CACHE_DIR": "",
-           "XLA_FLAGS": f"{CPU_HANG_FLAG} --xla_backend_optimization_level={level}"}
+           "XLA_FLAGS": f"--xla_backend_optimization_level={level}"}
     code = (
-        "import json, sys; from bench.compile_opt_level import measure_here; "
+        "import json; from bench.compile_opt_level import measure_here; "
         f"print(json.dumps(measure_here({algorithm!r}, {num_envs}, {iterations})))"
     )
     done = subprocess.run(
