@@ -36,7 +36,7 @@ demo: $(STAMP)
 # tests, their worker subprocesses and the smoke grid share one persistent compilation
 # cache, fresh for each `make test` (a program compiled once is loaded, not rebuilt).
 # LLVM optimisation level 1 instead of XLA's default 3 compiles the suite's programs 13-30 %
-# faster and runs them within a tenth of the default's speed (docs/BENCHMARKS.md
+# faster, and the compiled programs run at most a tenth slower (docs/BENCHMARKS.md
 # "compile_opt_level"). Floats may differ from a default build in the last bits, so every
 # equality a test checks is between two programs of the same build. `make demo` and the
 # GPU keep the default.
