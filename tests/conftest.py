@@ -73,6 +73,8 @@ def _shared_scope_group(item: pytest.Item) -> str | None:
     Tests that use a module-scoped fixture form one group per module: spread over two
     workers, neighbouring tests of one module start together and both workers build the
     fixture, compiling the same programs at once, before either is in the compile cache.
+    A module whose tests share programs through a per-process cache instead of a fixture
+    names its own group (`pytestmark = pytest.mark.xdist_group(...)`).
     """
     fixturenames = getattr(item, "fixturenames", ())
     if "smoke_run" in fixturenames:

@@ -20,6 +20,10 @@ from tasrp.algos import build_algorithm
 from tasrp.algos.heterogeneous import split_update_key
 from tasrp.algos.sequential import agent_order, tree_take
 
+# The updates compiled once per process (functools.cache below) are shared by tests
+# of several names: on one pytest-xdist worker, not compiled on both (tests/conftest.py).
+pytestmark = pytest.mark.xdist_group("test_hatrpo_macpo")
+
 MAX_KL = 0.01
 KEY = jax.random.PRNGKey(2)
 

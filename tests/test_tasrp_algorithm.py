@@ -20,6 +20,10 @@ from tasrp.config import make_run_config
 from tasrp.env import layout_index as idx
 from tasrp.env.params import EnvParams
 
+# The updates compiled once per process (functools.cache below) are shared by tests
+# of several names: on one pytest-xdist worker, not compiled on both (tests/conftest.py).
+pytestmark = pytest.mark.xdist_group("test_tasrp_algorithm")
+
 ENV = EnvParams()
 DELTA_MAX = 0.22
 TEACHER_INFLUENCE = 1.6
