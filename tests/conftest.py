@@ -73,12 +73,19 @@ def _shared_scope_group(item: pytest.Item) -> str | None:
     Tests that use a module-scoped fixture form one group per module: spread over two
     workers, neighbouring tests of one module start together and both workers build the
     fixture, compiling the same programs at once, before either is in the compile cache.
-    A module whose tests share programs through a per-process cache instead of a fixture
-    names its own group (`pytestmark = pytest.mark.xdist_group(...)`).
+    Modules whose tests share programs through a per-process cache (tests/envsetup.py, a
+    functools.cache) name their group themselves (`pytestmark = pytest.mark.xdist_group`),
+    and keep it: xdist joins the names of every group mark an item has.
     """
     fixturenames = getattr(item, "fixturenames", ())
+    named = item.get_closest_marker("xdist_group") is not None
     if "smoke_run" in fixturenames:
+        if named:
+            raise pytest.UsageError(f"{item.nodeid}: its module names an xdist group, so the "
+                                    "smoke run would train again in that group")
         return "smoke_run"
+    if named:
+        return None
     info = getattr(item, "_fixtureinfo", None)
     definitions = info.name2fixturedefs.values() if info is not None else ()
     if any(d.scope == "module" for defs in definitions for d in defs):

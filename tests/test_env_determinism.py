@@ -16,6 +16,10 @@ from tasrp.env.batched import BatchedPursuitEnv  # before jax: `import tasrp` se
 # isort: split
 import jax
 
+# The batched env programs and layout draws of tests/envsetup.py compile once per process:
+# every module that uses them runs on one pytest-xdist worker (tests/conftest.py).
+pytestmark = pytest.mark.xdist_group("envsetup")
+
 STEPS = 30
 RESET_SLOTS = 3  # steps with 1-3 finished envs take one reset round, more take several
 BATCHED = BatchedPursuitEnv(ENV, BATCH, reset_slots=RESET_SLOTS)

@@ -14,6 +14,10 @@ from tasrp.env.params import EnvParams
 import jax
 import jax.numpy as jnp
 
+# The batched env programs and layout draws of tests/envsetup.py compile once per process:
+# every module that uses them runs on one pytest-xdist worker (tests/conftest.py).
+pytestmark = pytest.mark.xdist_group("envsetup")
+
 TOL = 1e-5  # float32 slack on the geometric bounds
 
 

@@ -25,6 +25,10 @@ from tasrp.env.target import (
 import jax
 import jax.numpy as jnp
 
+# The batched env programs and layout draws of tests/envsetup.py compile once per process:
+# every module that uses them runs on one pytest-xdist worker (tests/conftest.py).
+pytestmark = pytest.mark.xdist_group("envsetup")
+
 P = EnvParams()
 ENVS, STEPS = 64, 500
 PURSUER_SPEED = 1.2

@@ -17,6 +17,10 @@ from tasrp.env.observation import PhysicalState, encode_observation, observation
 import jax
 import jax.numpy as jnp
 
+# The batched env programs and layout draws of tests/envsetup.py compile once per process:
+# every module that uses them runs on one pytest-xdist worker (tests/conftest.py).
+pytestmark = pytest.mark.xdist_group("envsetup")
+
 P = ENV.params
 EPISODE = P.episode_actions
 CYLINDER = np.array([1.0, 1.0, 0.3, 2.8, 1.0])  # the one active obstacle of planted scenes
