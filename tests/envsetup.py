@@ -9,6 +9,7 @@ the floor after a spread of 2-14 actions: episodes end at many different steps.
 import functools
 
 import numpy as np
+import pytest
 
 import tasrp.env as tenv  # before jax: `import tasrp` sets the CPU XLA flag
 from tasrp.env.layouts import sample_layout
@@ -17,6 +18,10 @@ from tasrp.env.params import EnvParams
 # isort: split
 import jax
 import jax.numpy as jnp
+
+# These programs compile once per process, so every module that uses them runs on one
+# pytest-xdist worker (`pytestmark = SHARED_PROGRAMS`; tests/conftest.py).
+SHARED_PROGRAMS = pytest.mark.xdist_group("envsetup")
 
 ENV = tenv.make_env(scenario="mixed", episode_actions=7, uav_start_z_range=(0.31, 0.6))
 BATCH = 64

@@ -9,16 +9,14 @@ some with most of the batch.
 
 import numpy as np
 import pytest
-from envsetup import BATCH, ENV, reset_batch, step_batch
+from envsetup import BATCH, ENV, SHARED_PROGRAMS, reset_batch, step_batch
 
 from tasrp.env.batched import BatchedPursuitEnv  # before jax: `import tasrp` sets the flag
 
 # isort: split
 import jax
 
-# The batched env programs and layout draws of tests/envsetup.py compile once per process:
-# every module that uses them runs on one pytest-xdist worker (tests/conftest.py).
-pytestmark = pytest.mark.xdist_group("envsetup")
+pytestmark = SHARED_PROGRAMS
 
 STEPS = 30
 RESET_SLOTS = 3  # steps with 1-3 finished envs take one reset round, more take several

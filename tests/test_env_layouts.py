@@ -3,7 +3,7 @@ NumPy on the drawn geometry; the mixed distribution's rule rates against p = 0.8
 
 import numpy as np
 import pytest
-from envsetup import LAYOUT_DRAWS, LAYOUT_KEY
+from envsetup import LAYOUT_DRAWS, LAYOUT_KEY, SHARED_PROGRAMS
 from envsetup import layout_draws as draws
 
 from tasrp.env.layouts import sample_layout  # before jax: `import tasrp` sets the flag
@@ -14,9 +14,7 @@ from tasrp.env.params import EnvParams
 import jax
 import jax.numpy as jnp
 
-# The batched env programs and layout draws of tests/envsetup.py compile once per process:
-# every module that uses them runs on one pytest-xdist worker (tests/conftest.py).
-pytestmark = pytest.mark.xdist_group("envsetup")
+pytestmark = SHARED_PROGRAMS
 
 TOL = 1e-5  # float32 slack on the geometric bounds
 

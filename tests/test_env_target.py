@@ -9,7 +9,7 @@ terms and the projection are also checked on planted values.
 
 import numpy as np
 import pytest
-from envsetup import layout_draws
+from envsetup import SHARED_PROGRAMS, layout_draws
 
 from tasrp.env.params import EnvParams  # before jax: `import tasrp` sets the CPU XLA flag
 from tasrp.env.target import (
@@ -25,9 +25,7 @@ from tasrp.env.target import (
 import jax
 import jax.numpy as jnp
 
-# The batched env programs and layout draws of tests/envsetup.py compile once per process:
-# every module that uses them runs on one pytest-xdist worker (tests/conftest.py).
-pytestmark = pytest.mark.xdist_group("envsetup")
+pytestmark = SHARED_PROGRAMS
 
 P = EnvParams()
 ENVS, STEPS = 64, 500

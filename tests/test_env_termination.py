@@ -8,7 +8,7 @@ are decided by the planted positions. The env (7-action episodes) comes from env
 
 import numpy as np
 import pytest
-from envsetup import BATCH, ENV, hover, reset_batch, step_batch
+from envsetup import BATCH, ENV, SHARED_PROGRAMS, hover, reset_batch, step_batch
 
 from tasrp.env import layout_index as ix  # before jax: `import tasrp` sets the CPU XLA flag
 from tasrp.env.observation import PhysicalState, encode_observation, observation_parts
@@ -17,9 +17,7 @@ from tasrp.env.observation import PhysicalState, encode_observation, observation
 import jax
 import jax.numpy as jnp
 
-# The batched env programs and layout draws of tests/envsetup.py compile once per process:
-# every module that uses them runs on one pytest-xdist worker (tests/conftest.py).
-pytestmark = pytest.mark.xdist_group("envsetup")
+pytestmark = SHARED_PROGRAMS
 
 P = ENV.params
 EPISODE = P.episode_actions
