@@ -8,12 +8,15 @@ so after the two physics steps of one action from rest v = 2 dt a and x - x_0 = 
 """
 
 import numpy as np
+import pytest
 
 import tasrp.env as tenv  # before jax: `import tasrp` sets the CPU XLA flag
 
 # isort: split
 import jax
 import jax.numpy as jnp
+
+from tasrp.config import ConfigError, make_run_config
 
 ENV = tenv.make_env(scenario="random")
 P = ENV.params
@@ -95,6 +98,37 @@ def test_full_roll_and_yaw_torques_give_k_m_over_inertia():
     np.testing.assert_allclose(roll_accel[1:], 0.0, atol=1e-3)
     np.testing.assert_allclose(yaw_accel[2], P.torque_scale / izz, rtol=1e-4)  # 309.2 rad/s^2
     np.testing.assert_allclose(yaw_accel[:2], 0.0, atol=1e-3)
+
+
+def test_saturating_torques_stop_at_the_body_rate_bound():
+    """Full torques held for 1 s. UAV 0, roll and pitch: I_xx = I_yy, so the gyroscopic term
+    (I omega) x omega stays 0 and |omega| grows by dt sqrt(2) k_M / I_xx = 5.905 rad/s per
+    physics step, 11.81 per action, until the bound of 100 rad/s (PhysX's default
+    maxAngularVelocity): first reached in action 9 (8 x 11.81 = 94.5). UAV 1, all three
+    axes: the coupling integrated explicitly grew the rates to 2.6e5 rad/s in 40 actions and
+    to NaN in 50 without the bound; with it they end at the bound, direction kept."""
+    actions = hover_actions()
+    actions[:, 0, 1:3] = 1.0
+    actions[:, 1, 1:] = 1.0
+    qpos, qvel = jax.device_get(rollout(actions))
+    assert np.isfinite(qpos).all() and np.isfinite(qvel).all()
+    rate = np.linalg.norm(qvel[:, :, 3:], axis=-1)  # [STEPS, 2]
+    per_action = P.action_dt * np.sqrt(2) * P.torque_scale / P.inertia[0]
+    np.testing.assert_allclose(per_action, 11.8092, rtol=1e-4)
+    expected = np.minimum(np.arange(1, STEPS + 1) * per_action, P.max_body_rate)
+    np.testing.assert_allclose(rate[:, 0], expected, rtol=1e-4)
+    assert np.argmax(rate[:, 0] >= P.max_body_rate * (1 - 1e-6)) == 8  # the 9th action
+    np.testing.assert_allclose(qvel[:, 0, 3], qvel[:, 0, 4], rtol=1e-5)  # roll = pitch rate
+    np.testing.assert_allclose(qvel[:, 0, 5], 0.0, atol=1e-4)  # float32 rounding only
+    assert rate.max() <= P.max_body_rate * (1 + 1e-6), rate.max()
+    np.testing.assert_allclose(rate[-10:, 1], P.max_body_rate, rtol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(qpos[:, :, 3:], axis=-1), 1.0, atol=1e-5)
+
+
+@pytest.mark.parametrize("bound", [0.0, 2e4])
+def test_body_rate_bound_is_range_checked(bound):
+    with pytest.raises(ConfigError, match="env.max_body_rate"):
+        make_run_config("mappo", env={"max_body_rate": bound})
 
 
 def test_commands_are_clipped_to_the_unit_box():

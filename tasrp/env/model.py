@@ -83,3 +83,13 @@ def action_to_wrench(action: Array, params: EnvParams) -> Array:
     thrust = params.thrust_to_weight * weight * (1.0 + params.thrust_scale * clipped[..., 0]) / 2
     torque = params.torque_scale * clipped[..., 1:]
     return jnp.concatenate([thrust[..., None], torque], axis=-1)
+
+
+def bound_body_rates(qvel: Array, max_rate: float) -> Array:
+    """qvel [2 * 6] -> qvel with each UAV's body angular velocity scaled down to norm
+    <= max_rate (direction kept; linear velocities untouched), as PhysX clamps a rigid
+    body's angular velocity to its maxAngularVelocity."""
+    v = qvel.reshape(NUM_UAVS, QVEL_PER_UAV)
+    rate = jnp.linalg.norm(v[:, 3:], axis=-1, keepdims=True)
+    scale = max_rate / jnp.maximum(rate, max_rate)  # exactly 1 at or below the bound
+    return jnp.concatenate([v[:, :3], v[:, 3:] * scale], axis=-1).reshape(qvel.shape)

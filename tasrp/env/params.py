@@ -36,6 +36,10 @@ class EnvParams:
     thrust_scale: float = 0.75  # alpha_T
     torque_scale: float = 0.01  # k_M, N m
 
+    # Physics bound on each UAV's |omega_b| (rad/s), applied after every physics step as
+    # the paper's simulator (PhysX) clamps rigid-body angular speed; docs/environment.md.
+    max_body_rate: float = 100.0
+
     # Timing.
     physics_dt: float = 0.01
     physics_steps_per_action: int = 2

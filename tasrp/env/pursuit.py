@@ -16,11 +16,19 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 from brax.envs.base import PipelineEnv, State
+from brax.mjx import pipeline as mjx_pipeline
 from jax import Array
 
 from tasrp.env import layout_index as ix
 from tasrp.env.layouts import Layout, sample_layout
-from tasrp.env.model import NUM_UAVS, QPOS_PER_UAV, QVEL_PER_UAV, action_to_wrench, make_system
+from tasrp.env.model import (
+    NUM_UAVS,
+    QPOS_PER_UAV,
+    QVEL_PER_UAV,
+    action_to_wrench,
+    bound_body_rates,
+    make_system,
+)
 from tasrp.env.observation import (
     PhysicalState,
     add_noise,
@@ -174,6 +182,19 @@ class PursuitEnv(PipelineEnv):
         return encode_observation(parts, self.params)
 
     # -- transition --------------------------------------------------------------------
+    def pipeline_step(self, pipeline_state: Any, action: Array) -> Any:
+        """Brax's `physics_steps_per_action` MJX steps, each followed by the body-rate
+        bound `max_body_rate`: without it a saturating torque policy drives the explicitly
+        integrated gyroscopic terms to non-finite rates (docs/environment.md "Physics")."""
+
+        def physics_step(state: Any, _: None) -> tuple[Any, None]:
+            state = mjx_pipeline.step(self.sys, state, action)
+            qvel = bound_body_rates(state.qvel, self.params.max_body_rate)
+            return state.replace(qvel=qvel, qd=qvel), None
+
+        steps = self.params.physics_steps_per_action
+        return jax.lax.scan(physics_step, pipeline_state, None, length=steps)[0]
+
     def step(self, state: State, action: Array) -> State:
         """One action period, auto-resetting on done steps (pure, vmappable)."""
         stepped, reset_key = self.transition(state, action)
