@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import pytest
 
 from tasrp.config import make_run_config
-from tasrp.train import Trainer, TrainingDivergedError, seed_key
+from tasrp.train import Trainer, seed_key
 
 ENVS, HORIZON, CHUNK, CHUNKS = 64, 24, 40, 4  # 160 iterations = 245,760 env steps
 EPISODE = 200  # actions per episode, in training and evaluation
@@ -81,9 +81,9 @@ FIDELITY_REGRESSIONS = {
         "iterations",
     ),
     "macpo": pytest.mark.xfail(
-        raises=TrainingDivergedError, strict=True,
-        reason="MACPO's recovery steps saturate the torques; the Euler-integrated body rates "
-        "blow up at iteration 75",
+        raises=AssertionError, strict=True,
+        reason="finite since the env's body-rate bound, but MACPO's cost-recovery steps lower "
+        "its evaluated return (-2.81 to -7.31 in 160 iterations)",
     ),
 }
 
