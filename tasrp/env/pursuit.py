@@ -1,8 +1,9 @@
 """The two-UAV pursuit environment: a Brax `PipelineEnv` on MuJoCo MJX.
 
 MJX integrates the two quadrotors (Eq. 2 wrenches through site motors, contacts off,
-dt 0.01 s, 2 physics steps per action). The target, obstacles, crashes, captures,
-rewards and costs are plain JAX on the state. `reset` and `step` are pure, jittable and
+dt 0.01 s, 2 physics steps per action, body rates bounded at `max_body_rate` after
+each). The target, obstacles, crashes, captures, rewards and costs are plain JAX on the
+state. `reset` and `step` are pure, jittable and
 vmappable. The environment resets itself: on a done step (failure or the 1000-action
 time limit) it draws a fresh layout and fresh starts from its own key, and keeps the
 final observation and global state of the finished episode in `info` for bootstrapping
