@@ -34,8 +34,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from tasrp.config import TEST_PROTOCOL, VALIDATION_PROTOCOL, VALIDATION_SCENARIOS, RunConfig
+from tasrp.contract import EvaluationRow
 from tasrp.env.params import SCENARIOS, EnvParams
-from tasrp.jobs import EvaluationRow
 
 Array = jax.Array
 PolicyApply = Callable[[Any, Array], Array]  # (params, obs [..., 2, 55]) -> mean [..., 2, 4]

@@ -1,4 +1,4 @@
-"""Runs as a worker executes them: `execute_run(config, ctx)` (the contract of tasrp.jobs)
+"""Runs as a worker executes them: `execute_run(config, ctx)` (the contract of tasrp.contract)
 and `execute_group(configs, contexts)` for a seed group (several seeds in one program).
 
     train in chunks -> after each: curves, checkpoint (atomic), heartbeat, progress, stop?
@@ -29,14 +29,14 @@ from pathlib import Path
 import numpy as np
 
 from tasrp.config import EvalConfig, RunConfig, program_config
-from tasrp.evaluate import EvaluationResult, evaluate_policies, save_trajectory
-from tasrp.jobs import (
+from tasrp.contract import (
     CHECKPOINT_ARTIFACT,
     TRAJECTORY_ARTIFACT,
     JobContext,
     JobStopped,
     LeaseLost,
 )
+from tasrp.evaluate import EvaluationResult, evaluate_policies, save_trajectory
 from tasrp.train import (
     Trainer,
     TrainingDivergedError,

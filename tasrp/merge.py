@@ -34,8 +34,7 @@ from sqlalchemy import delete, insert, select
 from sqlalchemy.exc import DatabaseError
 
 from tasrp.config import is_config_hash
-from tasrp.jobs import CHECKPOINT_ARTIFACT, TRAJECTORY_ARTIFACT
-from tasrp.results import file_sha256
+from tasrp.contract import CHECKPOINT_ARTIFACT, TRAJECTORY_ARTIFACT, file_sha256
 from tasrp.store.database import Database
 from tasrp.store.schema import (
     Artifact,

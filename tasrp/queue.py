@@ -21,7 +21,7 @@ from sqlalchemy import ColumnElement, delete, func, insert, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from tasrp.jobs import LeaseLost
+from tasrp.contract import LeaseLost
 from tasrp.store.clock import db_epoch
 from tasrp.store.database import Database
 from tasrp.store.schema import RUN_STATUSES, Attempt, Experiment, ExperimentRun, Run

@@ -7,7 +7,6 @@ upserts by the natural key ((run, env_step, metric), (run, scenario, round),
 
 from __future__ import annotations
 
-import hashlib
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -17,13 +16,11 @@ from sqlalchemy import and_, delete, func, insert, select
 from sqlalchemy.orm import Session
 
 from tasrp.config import RunConfig
-from tasrp.jobs import EvaluationRow
+from tasrp.contract import EvaluationRow, file_sha256
 from tasrp.queue import Lease, assert_owner
 from tasrp.store.clock import db_epoch
 from tasrp.store.database import Database
 from tasrp.store.schema import Artifact, Curve, Evaluation
-
-_HASH_CHUNK = 1 << 20
 
 
 def _upsert(session: Session, table: Any, rows: list[dict[str, Any]], keys: Sequence[str]) -> None:
@@ -94,14 +91,6 @@ def write_evaluations(db: Database, lease: Lease, rows: Sequence[EvaluationRow])
     with db.session() as session:
         assert_owner(session, lease)
         _upsert(session, Evaluation, _unique_by_key(records, keys), keys)
-
-
-def file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as handle:
-        while chunk := handle.read(_HASH_CHUNK):
-            digest.update(chunk)
-    return digest.hexdigest()
 
 
 def write_artifact(db: Database, lease: Lease, kind: str, path: Path) -> None:

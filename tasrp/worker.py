@@ -30,8 +30,8 @@ from pathlib import Path
 
 from tasrp import provenance
 from tasrp.config import RunConfig, is_config_hash, program_config
+from tasrp.contract import EvaluationRow, JobStopped, LeaseLost
 from tasrp.grid import config_from_json
-from tasrp.jobs import EvaluationRow, JobStopped, LeaseLost
 from tasrp.progress import ProgressCadence, progress_line
 from tasrp.queue import (
     DEFAULT_LEASE_SECONDS,
@@ -123,7 +123,7 @@ class LeaseKeeper:
 
 @dataclass
 class DatabaseJobContext:
-    """The JobContext (tasrp.jobs) a worker hands to `execute_run`; writes go to the database."""
+    """The JobContext (tasrp.contract) a worker gives `execute_run`; writes go to the database."""
 
     db: Database
     lease: Lease

@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 from sqlalchemy import select
 
+from tasrp.contract import EvaluationRow
 from tasrp.grid import parse_grid
-from tasrp.jobs import EvaluationRow
 from tasrp.queue import (
     claim_run,
     complete_run,

@@ -11,7 +11,7 @@ from dbfixtures import tiny_grid
 from typer.testing import CliRunner
 
 from tasrp.cli import app
-from tasrp.jobs import EvaluationRow
+from tasrp.contract import EvaluationRow
 from tasrp.progress import LiveProgress, format_duration, format_steps, read_status
 from tasrp.queue import claim_run, complete_run, enqueue_grid, report_progress
 from tasrp.results import write_artifact, write_curves, write_evaluations

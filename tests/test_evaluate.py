@@ -107,7 +107,7 @@ def test_round_metrics_by_hand():
 def test_no_capture_gives_nan_time_to_capture_stored_as_none():
     metrics = round_metrics(stack(jax.device_get([episode_stats(planted(T))] * 2)), DT)
     assert math.isnan(metrics["time_to_first_capture"])
-    from tasrp.jobs import EvaluationRow
+    from tasrp.contract import EvaluationRow
 
     row = EvaluationRow(scenario="gate", round=0, **metrics)
     assert row.time_to_first_capture is None and row.success_rate == 0.0

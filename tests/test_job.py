@@ -18,6 +18,7 @@ import pytest
 from entrypoint import SMOKE_GRID
 
 from tasrp.config import make_run_config, program_config
+from tasrp.contract import EvaluationRow, JobContext, JobStopped
 from tasrp.evaluate import evaluate_checkpoint, load_trajectory
 from tasrp.grid import expand, load_grid
 from tasrp.job import (
@@ -28,7 +29,6 @@ from tasrp.job import (
     execute_group,
     execute_run,
 )
-from tasrp.jobs import EvaluationRow, JobContext, JobStopped
 from tasrp.train import load_checkpoint
 
 # The smoke grid's MAPPO run: its training and evaluation programs are in the suite's

@@ -12,9 +12,9 @@ import pytest
 from dbfixtures import tiny_grid
 from entrypoint import run_tasrp
 
+from tasrp.contract import file_sha256
 from tasrp.merge import MergeRefusedError, read_source
 from tasrp.queue import enqueue_grid
-from tasrp.results import file_sha256
 from tasrp.store.database import open_database
 from tasrp.store.schema import Artifact, Curve, Evaluation, Run
 from tasrp.worker import WorkerOptions, run_worker

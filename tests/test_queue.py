@@ -9,7 +9,7 @@ import pytest
 from dbfixtures import tiny_grid
 from sqlalchemy import func, select, update
 
-from tasrp.jobs import LeaseLost
+from tasrp.contract import LeaseLost
 from tasrp.queue import (
     claim_group,
     claim_run,

@@ -14,8 +14,8 @@ from entrypoint import run_tasrp
 from reportdb import ALL_SCENARIOS, build_fixture_database, parse_markdown_table
 from sqlalchemy import select
 
+from tasrp.contract import EvaluationRow
 from tasrp.grid import parse_grid
-from tasrp.jobs import EvaluationRow
 from tasrp.queue import claim_run, complete_run, enqueue_grid
 from tasrp.report import build
 from tasrp.report import figures as fg

@@ -30,6 +30,7 @@ from reportdb import (
 from scipy import stats as scipy_stats
 from typer.testing import CliRunner
 
+from tasrp.contract import file_sha256
 from tasrp.report import build
 from tasrp.report.cli import report_command
 from tasrp.report.data import (
@@ -40,7 +41,6 @@ from tasrp.report.data import (
     load_trajectory_file,
     pick_trajectories,
 )
-from tasrp.results import file_sha256
 
 DPI = 60
 DONE = {("tasrp", "clean", 0), ("tasrp", "clean", 1), ("mappo", "clean", 0),

@@ -10,7 +10,7 @@ import pytest
 from dbfixtures import tiny_grid
 from sqlalchemy import select
 
-from tasrp.jobs import EvaluationRow, LeaseLost
+from tasrp.contract import EvaluationRow, LeaseLost
 from tasrp.queue import claim_run, enqueue_grid
 from tasrp.results import (
     missing_evaluations,

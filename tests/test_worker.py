@@ -20,6 +20,7 @@ from dbfixtures import tiny_grid
 from entrypoint import ROOT
 from sqlalchemy import select, update
 
+from tasrp.contract import EvaluationRow, JobContext, JobStopped, LeaseLost
 from tasrp.executors import (
     default_worker_count,
     start_local_workers,
@@ -27,7 +28,6 @@ from tasrp.executors import (
     worker_environments,
     workers_per_device,
 )
-from tasrp.jobs import EvaluationRow, JobContext, JobStopped, LeaseLost
 from tasrp.provenance import capture, git_state, package_versions
 from tasrp.queue import claim_group, claim_run, enqueue_grid, experiment_id, queued_runs
 from tasrp.store.schema import Run

@@ -40,11 +40,10 @@ import pandas as pd
 from sqlalchemy import select
 
 from tasrp.config import TEST_PROTOCOL, VALIDATION_SCENARIOS
+from tasrp.contract import TRAJECTORY_ARTIFACT, file_sha256
 from tasrp.env.params import EnvParams
-from tasrp.jobs import TRAJECTORY_ARTIFACT
 from tasrp.report.figures import LayoutView, TrajectoryView
 from tasrp.report.tables import ATTEMPT_LIST_SEPARATOR
-from tasrp.results import file_sha256
 from tasrp.store.database import Database, open_database
 from tasrp.store.schema import (
     Artifact,

@@ -1,4 +1,4 @@
-"""The job boundary: what a run's code (`tasrp.job.execute_run`) gets from the platform.
+"""The job contract: what a run's code (`tasrp.job.execute_run`) gets from the platform.
 
 `execute_run(config: RunConfig, ctx: JobContext) -> None` trains, checkpoints into
 `ctx.checkpoint_dir` (resuming from what is there), evaluates, and writes through `ctx`.
@@ -10,6 +10,7 @@ Python (no database, no jax) so the job's author can import it anywhere.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import numbers
 from dataclasses import dataclass, field
@@ -22,6 +23,8 @@ from tasrp.config import VALIDATION_SCENARIOS
 # and one evaluation trajectory per validation scenario (read back by reports and `tasrp merge`).
 CHECKPOINT_ARTIFACT = "checkpoint"
 TRAJECTORY_ARTIFACT = "trajectory"
+
+_HASH_CHUNK = 1 << 20
 
 
 class LeaseLost(RuntimeError):  # noqa: N818 - the name the job contract uses
@@ -127,3 +130,12 @@ class JobContext(Protocol):
 
     def should_stop(self) -> bool:
         """True once the worker must stop (signal, lost lease): checkpoint, raise JobStopped."""
+
+
+def file_sha256(path: Path) -> str:
+    """The hex sha256 of an artifact file, as recorded with it and checked on reading it back."""
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        while chunk := handle.read(_HASH_CHUNK):
+            digest.update(chunk)
+    return digest.hexdigest()
