@@ -31,7 +31,7 @@ def measure_here(algorithm: str, num_envs: int, iterations: int) -> dict:
     import numpy as np
 
     from tasrp.config import make_run_config
-    from tasrp.train import Trainer, seed_key
+    from tasrp.training.train import Trainer, seed_key
 
     config = make_run_config(
         algorithm, scenario="random",

@@ -24,7 +24,7 @@ import tasrp  # noqa: F401  (sets the CPU XLA flag before the jax backend starts
 from bench.common import peak_memory_mib, provenance, write_result
 from tasrp.algos.rollout import build_batch, collect_rollout
 from tasrp.config import ALGORITHM_NAMES, make_run_config
-from tasrp.train import Trainer, seed_key
+from tasrp.training.train import Trainer, seed_key
 
 
 def best_time(fn: Callable[[], Any], repeats: int) -> float:

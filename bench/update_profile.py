@@ -56,7 +56,7 @@ from tasrp.algos.base import Algorithm, Batch, LearnerState
 from tasrp.algos.critics import Critics
 from tasrp.algos.rollout import build_batch, collect_rollout
 from tasrp.config import ABLATION_FLAGS, ALGORITHM_NAMES, TrainConfig, make_run_config
-from tasrp.train import Trainer, TrainState, seed_key
+from tasrp.training.train import Trainer, TrainState, seed_key
 
 MIN_REPEAT_S = 0.01  # a repeat of a faster piece queues several calls
 MAX_CALLS_PER_REPEAT = 200

@@ -462,7 +462,7 @@ def evaluate_policy(
     """Run the protocol of `config.eval` on the policy; rows scenario-major, rounds ascending.
 
     policy_params / policy_apply: e.g. `Trainer.policy_params(state)` and
-    `Trainer.policy_apply` (or `tasrp.train.make_policy_apply(config)`); the apply gets
+    `Trainer.policy_apply` (or `tasrp.training.train.make_policy_apply(config)`); the apply gets
     observations `[B, 2, 55]` and must return the mean action `[B, 2, 4]`.
     """
     evaluator = ScenarioEvaluator(config, policy_apply)
@@ -500,7 +500,7 @@ def evaluate_checkpoint(
     config: RunConfig, checkpoint_path: str | os.PathLike[str]
 ) -> EvaluationResult:
     """`evaluate_policy` on the TrainState saved at `checkpoint_path` by a run of `config`."""
-    from tasrp.train import load_policy, make_policy_apply
+    from tasrp.training.train import load_policy, make_policy_apply
 
     policy_params = load_policy(checkpoint_path, config)
     return evaluate_policy(config, policy_params, make_policy_apply(config))

@@ -37,7 +37,7 @@ from tasrp.contract import (
     LeaseLost,
 )
 from tasrp.evaluate import EvaluationResult, evaluate_policies, save_trajectory
-from tasrp.train import (
+from tasrp.training.train import (
     Trainer,
     TrainingDivergedError,
     TrainState,

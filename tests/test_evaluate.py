@@ -29,7 +29,7 @@ from tasrp.evaluate import (
     round_metrics,
     save_trajectory,
 )
-from tasrp.train import PolicyParams, make_policy_apply
+from tasrp.training.train import PolicyParams, make_policy_apply
 
 DT = 0.02  # seconds per action (0.01 s x 2 physics steps)
 T = 8  # planted sequence length

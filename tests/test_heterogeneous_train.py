@@ -19,7 +19,7 @@ import pytest
 
 from tasrp.algos import build_algorithm
 from tasrp.config import make_run_config
-from tasrp.train import (
+from tasrp.training.train import (
     CheckpointError,
     Trainer,
     TrainingDivergedError,

@@ -29,7 +29,7 @@ from tasrp.job import (
     execute_group,
     execute_run,
 )
-from tasrp.train import load_checkpoint
+from tasrp.training.train import load_checkpoint
 
 # The smoke grid's MAPPO run: its training and evaluation programs are in the suite's
 # compile cache once the smoke grid has run, and the module runs after it (`usefixtures`
@@ -301,7 +301,7 @@ def test_a_stopped_and_resumed_seed_group_equals_the_uninterrupted_group(
 def test_a_partner_at_another_iteration_is_released_untouched(
     group_stopped_and_resumed, uninterrupted, tmp_path
 ):
-    from tasrp.train import save_checkpoint
+    from tasrp.training.train import save_checkpoint
 
     lead = RecordingContext(tmp_path / "lead")
     partner = RecordingContext(tmp_path / "partner")
@@ -328,7 +328,12 @@ def test_a_partner_at_another_iteration_is_released_untouched(
 
 
 def test_a_diverging_member_fails_alone_and_the_others_are_released_saved(tmp_path):
-    from tasrp.train import TrainingDivergedError, checkpoint_view, save_checkpoint, seed_key
+    from tasrp.training.train import (
+        TrainingDivergedError,
+        checkpoint_view,
+        save_checkpoint,
+        seed_key,
+    )
 
     trainer = _cached_trainer(program_config(CONFIG)).trainer
     contexts = [RecordingContext(tmp_path / str(s)) for s in SEEDS]

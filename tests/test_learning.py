@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import pytest
 
 from tasrp.config import make_run_config
-from tasrp.train import Trainer, seed_key
+from tasrp.training.train import Trainer, seed_key
 
 ENVS, HORIZON, CHUNK, CHUNKS = 64, 24, 40, 4  # 160 iterations = 245,760 env steps
 EPISODE = 200  # actions per episode, in training and evaluation

@@ -16,7 +16,7 @@ from tasrp.algos.running_stats import normalize
 from tasrp.checkpoint import CheckpointError, state_to_bytes
 from tasrp.config import make_run_config
 from tasrp.env.pursuit import CARRIED_PHYSICS
-from tasrp.train import (
+from tasrp.training.train import (
     Trainer,
     TrainingDivergedError,
     checkpoint_view,
