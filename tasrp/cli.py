@@ -288,8 +288,8 @@ def run(
                 import_ray()
             except ExecutorUnavailableError as err:
                 _fail(str(err), EXIT_BAD_INPUT)
-        if importlib.util.find_spec("tasrp.job") is None:
-            _fail("tasrp.job.execute_run is not in this checkout yet: use --queue-only")
+        if importlib.util.find_spec("tasrp.training.job") is None:
+            _fail("tasrp.training.job.execute_run is not in this checkout yet: use --queue-only")
 
     from tasrp.store.database import database_url
 

@@ -1,4 +1,4 @@
-"""The job contract: what a run's code (`tasrp.job.execute_run`) gets from the platform.
+"""The job contract: what a run's code (`tasrp.training.job.execute_run`) gets from the platform.
 
 `execute_run(config: RunConfig, ctx: JobContext) -> None` trains, checkpoints into
 `ctx.checkpoint_dir` (resuming from what is there), evaluates, and writes through `ctx`.

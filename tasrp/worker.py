@@ -1,9 +1,9 @@
-"""A worker: claim a run, execute it through `tasrp.job.execute_run`, record the outcome.
+"""A worker: claim a run, execute it through `tasrp.training.job.execute_run`, record the outcome.
 
 With `seed_group` > 1 the worker claims, with each run and in the same transaction
 (`tasrp.queue.claim_group`), up to `seed_group - 1` queued partners that differ from it
 only in seed (equal `tasrp.config.program_config`) and trains
-them together through `tasrp.job.execute_group` (one vmapped program); every member keeps
+them together through `tasrp.training.job.execute_group` (one vmapped program); every member keeps
 its own lease, checkpoint directory, results and outcome (docs/platform.md, "Seed groups").
 
 While a job runs, a background thread renews the lease every `lease_seconds / 4`; if the
@@ -55,36 +55,36 @@ log = logging.getLogger("tasrp.worker")
 ExecuteRun = Callable[[RunConfig, "DatabaseJobContext"], None]
 # A seed group's configs and contexts -> per member None (complete) or what ended it;
 # called with `on_outcome=` (index, outcome), which it may call once per member as soon as
-# that member's outcome is final (see tasrp.job.execute_group).
+# that member's outcome is final (see tasrp.training.job.execute_group).
 ExecuteGroup = Callable[..., list[BaseException | None]]
 OnOutcome = Callable[[int, BaseException | None], None]
 DEFAULT_CHECKPOINTS = "checkpoints"
 
 
 class JobUnavailableError(RuntimeError):
-    """`tasrp.job.execute_run` (or `execute_group`) cannot be imported."""
+    """`tasrp.training.job.execute_run` (or `execute_group`) cannot be imported."""
 
 
 def _load_job(name: str) -> Callable[..., object]:
     """Import a job entry point lazily (it pulls in jax and the training core)."""
     try:
-        import tasrp.job as job
+        import tasrp.training.job as job
     except ModuleNotFoundError as err:
-        if err.name != "tasrp.job":
+        if err.name != "tasrp.training.job":
             raise
-        raise JobUnavailableError(f"tasrp.job.{name} is not in this checkout yet") from None
+        raise JobUnavailableError(f"tasrp.training.job.{name} is not in this checkout") from None
     if not hasattr(job, name):
-        raise JobUnavailableError(f"tasrp.job.{name} is not in this checkout yet")
+        raise JobUnavailableError(f"tasrp.training.job.{name} is not in this checkout yet")
     return getattr(job, name)
 
 
 def load_execute_run() -> ExecuteRun:
-    """`tasrp.job.execute_run`, imported lazily."""
+    """`tasrp.training.job.execute_run`, imported lazily."""
     return _load_job("execute_run")  # type: ignore[return-value]
 
 
 def load_execute_group() -> ExecuteGroup:
-    """`tasrp.job.execute_group`, imported lazily."""
+    """`tasrp.training.job.execute_group`, imported lazily."""
     return _load_job("execute_group")  # type: ignore[return-value]
 
 
@@ -432,8 +432,8 @@ def run_worker(
     Without `wait`, the worker leaves once nothing is queued or running; while another
     worker's run is running it keeps polling, so a run whose lease expires is picked up.
     With `options.seed_group` > 1 (and no `run_id`) runs go through `execute_group` (default
-    `tasrp.job.execute_group`) in seed groups; else each through `execute` (default
-    `tasrp.job.execute_run`).
+    `tasrp.training.job.execute_group`) in seed groups; else each through `execute` (default
+    `tasrp.training.job.execute_run`).
     """
     if options.seed_group < 1:
         raise ValueError(f"seed_group must be >= 1, got {options.seed_group}")

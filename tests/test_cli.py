@@ -187,7 +187,7 @@ def test_worker_for_an_unknown_experiment_is_bad_input(results_db):
     result = _invoke("worker", "--db", str(results_db), "--experiment", "nope")
     assert result.exit_code in (1, 2)
     if result.exit_code == 1:  # the job module is not in this checkout yet
-        assert "tasrp.job" in result.stderr
+        assert "tasrp.training.job" in result.stderr
     else:
         assert "no experiment named 'nope'" in result.stderr
 

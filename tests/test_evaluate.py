@@ -17,7 +17,7 @@ from tasrp.algos import build_algorithm
 from tasrp.algos.rollout import init_normalizers
 from tasrp.config import make_run_config
 from tasrp.env import PursuitEnv
-from tasrp.evaluate import (
+from tasrp.training.evaluate import (
     EpisodeStats,
     ScenarioEvaluator,
     StepOutcome,

@@ -19,9 +19,9 @@ from entrypoint import SMOKE_GRID
 
 from tasrp.config import make_run_config, program_config
 from tasrp.contract import EvaluationRow, JobContext, JobStopped
-from tasrp.evaluate import evaluate_checkpoint, load_trajectory
 from tasrp.grid import expand, load_grid
-from tasrp.job import (
+from tasrp.training.evaluate import evaluate_checkpoint, load_trajectory
+from tasrp.training.job import (
     CHECKPOINT_NAME,
     Throughput,
     _cached_trainer,

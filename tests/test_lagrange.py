@@ -23,7 +23,7 @@ from tasrp.algos.rollout import (
     zero_tally,
 )
 from tasrp.config import TrainConfig
-from tasrp.training_curves import EPISODE_METRICS, advance_window, init_window
+from tasrp.training.training_curves import EPISODE_METRICS, advance_window, init_window
 
 BUDGET, BETA, LAMBDA_MAX, GAMMA = 0.25, 0.05, 10.0, 0.99
 

@@ -13,7 +13,7 @@ import pytest
 from entrypoint import SMOKE_GRID, TASRP, run_tasrp
 
 from tasrp.config import VALIDATION_SCENARIOS, ConfigError, make_run_config
-from tasrp.evaluate import VALIDATION_STREAM, ScenarioEvaluator, round_keys
+from tasrp.training.evaluate import VALIDATION_STREAM, ScenarioEvaluator, round_keys
 
 ROUNDS, INSTANCES = 2, 64
 

@@ -26,7 +26,10 @@ SCENARIOS = ("random", "blocking", "gate")
 
 pytestmark = [
     pytest.mark.slow,
-    pytest.mark.skipif(not (ROOT / "tasrp" / "job.py").exists(), reason="tasrp.job not present"),
+    pytest.mark.skipif(
+        not (ROOT / "tasrp" / "training" / "job.py").exists(),
+        reason="tasrp.training.job not present",
+    ),
 ]
 
 

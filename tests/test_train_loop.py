@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from tasrp.algos.running_stats import normalize
-from tasrp.checkpoint import CheckpointError, state_to_bytes
 from tasrp.config import make_run_config
 from tasrp.env.pursuit import CARRIED_PHYSICS
+from tasrp.training.checkpoint import CheckpointError, state_to_bytes
 from tasrp.training.train import (
     Trainer,
     TrainingDivergedError,

@@ -2,7 +2,7 @@
 
 No training job runs here: the callables passed as `execute` only raise, stop or inspect
 the context, to drive the worker's outcome handling. Runs end to end with the real job
-are in tests that need `tasrp.job`.
+are in tests that need `tasrp.training.job`.
 """
 
 from __future__ import annotations
@@ -185,7 +185,7 @@ def test_an_unknown_experiment_is_a_key_error(db, db_target, tmp_path):
 
 
 def test_missing_job_module_is_reported(monkeypatch):
-    monkeypatch.setitem(sys.modules, "tasrp.job", None)
+    monkeypatch.setitem(sys.modules, "tasrp.training.job", None)
     with pytest.raises(JobUnavailableError, match=r"tasrp\.job\.execute_run"):
         load_execute_run()
     with pytest.raises(JobUnavailableError, match=r"tasrp\.job\.execute_group"):

@@ -58,10 +58,10 @@ from tasrp.store.schema import (
 DONE = "done"
 # Arrays every trajectory artifact must hold: UAV positions [T, 2, 3], target [T, 3],
 # obstacles [M, 5] (x, y, radius, height, active), all in metres, and the validation
-# scenario. The evaluation's files (tasrp.evaluate.save_trajectory) also carry `format`,
+# scenario. The evaluation's files (tasrp.training.evaluate.save_trajectory) also carry `format`,
 # `arena_radius`, `arena_height`, `captured` and `outcome`, used where present.
 TRAJECTORY_KEYS = ("uav", "target", "obstacles")
-TRAJECTORY_FORMAT = "tasrp-trajectory-v1"  # tasrp.evaluate.TRAJECTORY_FORMAT
+TRAJECTORY_FORMAT = "tasrp-trajectory-v1"  # tasrp.training.evaluate.TRAJECTORY_FORMAT
 
 RUN_FRAME_COLUMNS = (
     "run_id", "algorithm", "scenario", "noise", "seed", "status", "git_commit", "git_dirty",

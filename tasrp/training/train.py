@@ -37,9 +37,9 @@ from tasrp.algos.rollout import (
     update_observation_stats,
 )
 from tasrp.algos.running_stats import RunningStats, normalize
-from tasrp.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from tasrp.config import RunConfig
-from tasrp.training_curves import CurveWindow, advance_window, curve_rows, init_window
+from tasrp.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from tasrp.training.training_curves import CurveWindow, advance_window, curve_rows, init_window
 
 Array = jax.Array
 

@@ -2,7 +2,7 @@
 and `execute_group(configs, contexts)` for a seed group (several seeds in one program).
 
     train in chunks -> after each: curves, checkpoint (atomic), heartbeat, progress, stop?
-    -> evaluate (tasrp.evaluate) -> trajectories and the final checkpoint as artifacts
+    -> evaluate (tasrp.training.evaluate) -> trajectories and the final checkpoint as artifacts
     -> evaluation rows
 
 A seed group is 1..S runs whose configs differ only in seed and evaluation protocol (equal
@@ -11,9 +11,9 @@ A seed group is 1..S runs whose configs differ only in seed and evaluation proto
 and advances with `Trainer.run_chunk_seeds` (one vmapped program). Each member keeps its
 own checkpoint, curves, progress and evaluation, written through its own context.
 
-Files in `ctx.checkpoint_dir`: `latest.msgpack` (the whole TrainState, `tasrp.checkpoint`;
+Files in `ctx.checkpoint_dir`: `latest.msgpack` (the whole TrainState, `tasrp.training.checkpoint`;
 its iteration and PRNG key make a resumed run continue exactly as an uninterrupted one) and
-`trajectory-<scenario>.npz` (`tasrp.evaluate.save_trajectory`). Everything reaches the
+`trajectory-<scenario>.npz` (`tasrp.training.evaluate.save_trajectory`). Everything reaches the
 database only through `ctx`; the worker records wall time and outcome itself.
 See docs/evaluation.md ("The job") and docs/platform.md ("Seed groups").
 """
@@ -36,7 +36,7 @@ from tasrp.contract import (
     JobStopped,
     LeaseLost,
 )
-from tasrp.evaluate import EvaluationResult, evaluate_policies, save_trajectory
+from tasrp.training.evaluate import EvaluationResult, evaluate_policies, save_trajectory
 from tasrp.training.train import (
     Trainer,
     TrainingDivergedError,
@@ -295,7 +295,7 @@ def finish_runs(
     configs: Sequence[RunConfig], contexts: Sequence[JobContext], states: Sequence[TrainState]
 ) -> list[BaseException | None]:
     """Evaluate trained members of one program and one evaluation protocol together
-    (`tasrp.evaluate.evaluate_policies`, one vmapped program per scenario) and record each
+    (`tasrp.training.evaluate.evaluate_policies`, one vmapped program per scenario) and record each
     via its ctx: the final checkpoint and one trajectory per scenario as artifacts, then
     every (scenario, round) of its `config.eval`.
 
