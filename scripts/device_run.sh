@@ -18,7 +18,7 @@ cd "$(dirname "$0")/.."
 GRID=${1:?grid spec}
 BUDGET=${2:?seconds}
 # Workers on the one GPU (default 1). More than one share it without preallocating
-# (tasrp.executors.worker_environments): runs at 1,024 envs leave most of an H100 idle.
+# (tasrp.platform.executors.worker_environments): runs at 1,024 envs leave most of an H100 idle.
 WORKERS=${3:-1}
 # Runs that differ only in seed trained as one vmapped program per worker (default 1; see
 # docs/platform.md "Seed groups"): the three seeds of a paper-main cell in one program.

@@ -14,7 +14,7 @@ export XLA_PYTHON_CLIENT_PREALLOCATE=${XLA_PYTHON_CLIENT_PREALLOCATE:-true}
 # Programs compiled by one process of the command (a benchmark) are reused by the next (a worker).
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax-cache}
 # The tree travels without .git: the commit (and whether tasrp/ had local changes) reach the
-# workers' run provenance through these (tasrp.provenance.git_state).
+# workers' run provenance through these (tasrp.platform.provenance.git_state).
 export TASRP_GIT_COMMIT=${TASRP_GIT_COMMIT:-${TASRP_COMMIT:-}}
 export TASRP_GIT_DIRTY=${TASRP_GIT_DIRTY:-}
 export OUT=${OUT:-/tmp/out}

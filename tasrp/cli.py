@@ -257,7 +257,7 @@ def run(
         typer.Option(
             min=1,
             help="Refuse a grid of more cells than this (a typo's guard) [default: 100,000, "
-            "tasrp.grid.MAX_CELLS].",
+            "tasrp.platform.grid.MAX_CELLS].",
         ),
     ] = None,
     as_json: JsonOption = False,
@@ -274,15 +274,15 @@ def run(
     import importlib.util
 
     with _stdout_to_stderr():
-        from tasrp.grid import MAX_CELLS, GridSpecError, load_grid
-        from tasrp.queue import enqueue_grid, experiment_id, status_counts
+        from tasrp.platform.grid import MAX_CELLS, GridSpecError, load_grid
+        from tasrp.platform.queue import enqueue_grid, experiment_id, status_counts
     try:
         spec = load_grid(grid, max_cells=max_cells or MAX_CELLS)
     except GridSpecError as err:
         _fail(str(err), EXIT_BAD_INPUT)
     if not queue_only:
         if executor is Executor.ray:
-            from tasrp.executors import ExecutorUnavailableError, import_ray
+            from tasrp.platform.executors import ExecutorUnavailableError, import_ray
 
             try:
                 import_ray()
@@ -334,7 +334,7 @@ def _run_local(
 ) -> None:
     import signal
 
-    from tasrp.executors import default_worker_count, start_local_workers, visible_gpus
+    from tasrp.platform.executors import default_worker_count, start_local_workers, visible_gpus
 
     gpus = visible_gpus()
     count = workers or default_worker_count(gpus)
@@ -367,8 +367,8 @@ def _run_local(
 def _run_ray(
     database: Database, url: str, experiment: str, checkpoints: Path, lease_seconds: float
 ) -> None:
-    from tasrp.executors import run_with_ray
-    from tasrp.export import run_rows
+    from tasrp.platform.executors import run_with_ray
+    from tasrp.platform.export import run_rows
 
     def queued() -> list[int]:
         rows = run_rows(database, experiment, filters={"status": "queued"})
@@ -384,8 +384,8 @@ def _run_ray(
 def _watch(database: Database, experiment: str | None, finished: Any, show_live: bool) -> None:
     """Poll the database once a second until `finished()`: live bars on a terminal, else
     plain progress lines on stderr (per run and for the grid, every 30 s or 10 % of a
-    budget, and at each change of phase; tasrp.progress.ProgressLines)."""
-    from tasrp.progress import LiveProgress, ProgressLines, read_status
+    budget, and at each change of phase; tasrp.platform.progress.ProgressLines)."""
+    from tasrp.platform.progress import LiveProgress, ProgressLines, read_status
 
     console = _console()
     if not show_live:
@@ -447,7 +447,7 @@ def worker(
     import threading
 
     with _stdout_to_stderr():
-        from tasrp.worker import (
+        from tasrp.platform.worker import (
             JobUnavailableError,
             WorkerOptions,
             default_worker_id,
@@ -498,7 +498,7 @@ def status(
 
     Example: tasrp status --experiment paper-main
     """
-    from tasrp.progress import experiments_table, read_status, runs_table
+    from tasrp.platform.progress import experiments_table, read_status, runs_table
 
     database = _open(db)
     try:
@@ -531,7 +531,7 @@ def status_lines(snapshot: Any, db: str) -> list[str]:
     """The lines under `tasrp status`'s tables: stale leases, then throughput and ETA of
     the live runs, or that nothing runs (and how to start what is queued on `db`, a
     password-free spelling of the database)."""
-    from tasrp.progress import format_duration, format_steps
+    from tasrp.platform.progress import format_duration, format_steps
 
     lines = []
     if snapshot.stale_runs:
@@ -573,7 +573,7 @@ def runs_list(
 
     Example: tasrp runs list --experiment paper-main --algorithm tasrp --status done
     """
-    from tasrp.export import run_rows
+    from tasrp.platform.export import run_rows
     from tasrp.store.schema import RUN_STATUSES
 
     if run_status is not None and run_status not in RUN_STATUSES:
@@ -609,7 +609,7 @@ def _experiment_must_exist(database: Database, experiment: str | None) -> None:
     if experiment is None:
         return
     with _stdout_to_stderr():
-        from tasrp.queue import experiment_id
+        from tasrp.platform.queue import experiment_id
     try:
         experiment_id(database, experiment)
     except KeyError:
@@ -627,7 +627,7 @@ def runs_show(
 
     Example: tasrp runs show 3
     """
-    from tasrp.export import find_run, run_details
+    from tasrp.platform.export import find_run, run_details
 
     database = _open(db)
     try:
@@ -695,7 +695,7 @@ def export(
 
     Example: tasrp export attempts --db registry/results.db --format json
     """
-    from tasrp.export import EXPORT_COLUMNS, table_rows, write_csv, write_json
+    from tasrp.platform.export import EXPORT_COLUMNS, table_rows, write_csv, write_json
 
     database = _open(db)
     try:
@@ -794,7 +794,7 @@ def db_merge(
 
     Example: tasrp db merge /tmp/session/tasrp.db --source-checkpoints /tmp/session/checkpoints
     """
-    from tasrp.merge import MergeError, MergeRefusedError, merge_into, read_source
+    from tasrp.platform.merge import MergeError, MergeRefusedError, merge_into, read_source
 
     def refuse(err: MergeError) -> NoReturn:
         _fail(str(err), EXIT_BAD_INPUT if isinstance(err, MergeRefusedError) else EXIT_FAILED)

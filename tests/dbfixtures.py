@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from tasrp.grid import Grid, parse_grid
+from tasrp.platform.grid import Grid, parse_grid
 from tasrp.store.database import create_database_engine
 
 POSTGRES_ENV = "TASRP_TEST_POSTGRES_URL"

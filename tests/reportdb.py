@@ -29,8 +29,8 @@ import numpy as np
 from sqlalchemy import select
 
 from tasrp.contract import EvaluationRow
-from tasrp.grid import parse_grid
-from tasrp.queue import (
+from tasrp.platform.grid import parse_grid
+from tasrp.platform.queue import (
     claim_run,
     complete_run,
     enqueue_grid,
@@ -39,7 +39,7 @@ from tasrp.queue import (
     release_run,
     report_progress,
 )
-from tasrp.results import write_artifact, write_curves, write_evaluations
+from tasrp.platform.results import write_artifact, write_curves, write_evaluations
 from tasrp.store.database import Database, open_database
 from tasrp.store.schema import Run
 

@@ -12,9 +12,9 @@ from typer.testing import CliRunner
 
 from tasrp.cli import app
 from tasrp.contract import EvaluationRow
-from tasrp.progress import LiveProgress, format_duration, format_steps, read_status
-from tasrp.queue import claim_run, complete_run, enqueue_grid, report_progress
-from tasrp.results import write_artifact, write_curves, write_evaluations
+from tasrp.platform.progress import LiveProgress, format_duration, format_steps, read_status
+from tasrp.platform.queue import claim_run, complete_run, enqueue_grid, report_progress
+from tasrp.platform.results import write_artifact, write_curves, write_evaluations
 from tasrp.store.database import open_database
 
 SCENARIOS = ("random", "blocking", "gate")

@@ -20,7 +20,7 @@ from typer.testing import CliRunner
 
 from tasrp import _LineFilter
 from tasrp.cli import app
-from tasrp.queue import claim_run, complete_run, enqueue_grid, report_progress
+from tasrp.platform.queue import claim_run, complete_run, enqueue_grid, report_progress
 from tasrp.store.database import open_database
 
 HEAVY_MODULES = ("jax", "pandas", "matplotlib", "scipy", "mujoco", "brax")

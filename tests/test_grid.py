@@ -7,7 +7,14 @@ from entrypoint import ROOT, SMOKE_GRID
 
 from tasrp.config import TrainConfig, make_run_config
 from tasrp.env.params import EnvParams
-from tasrp.grid import GridSpecError, config_from_json, expand, load_grid, parse_spec, spec_key
+from tasrp.platform.grid import (
+    GridSpecError,
+    config_from_json,
+    expand,
+    load_grid,
+    parse_spec,
+    spec_key,
+)
 
 EXPERIMENTS = ROOT / "experiments"
 

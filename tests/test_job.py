@@ -19,7 +19,7 @@ from entrypoint import SMOKE_GRID
 
 from tasrp.config import make_run_config, program_config
 from tasrp.contract import EvaluationRow, JobContext, JobStopped
-from tasrp.grid import expand, load_grid
+from tasrp.platform.grid import expand, load_grid
 from tasrp.training.evaluate import evaluate_checkpoint, load_trajectory
 from tasrp.training.job import (
     CHECKPOINT_NAME,

@@ -13,11 +13,11 @@ from dbfixtures import tiny_grid
 from entrypoint import run_tasrp
 
 from tasrp.contract import file_sha256
-from tasrp.merge import MergeRefusedError, read_source
-from tasrp.queue import enqueue_grid
+from tasrp.platform.merge import MergeRefusedError, read_source
+from tasrp.platform.queue import enqueue_grid
+from tasrp.platform.worker import WorkerOptions, run_worker
 from tasrp.store.database import open_database
 from tasrp.store.schema import Artifact, Curve, Evaluation, Run
-from tasrp.worker import WorkerOptions, run_worker
 
 TRAJECTORY = b"trajectory bytes"
 

@@ -14,8 +14,8 @@ import pytest
 from dbfixtures import tiny_grid
 from entrypoint import SMOKE_GRID, TASRP, cli_env
 
-from tasrp.progress import ProgressCadence, ProgressLines, progress_line, read_status
-from tasrp.queue import claim_run, complete_run, enqueue_grid, report_progress
+from tasrp.platform.progress import ProgressCadence, ProgressLines, progress_line, read_status
+from tasrp.platform.queue import claim_run, complete_run, enqueue_grid, report_progress
 from tasrp.store.database import open_database
 
 
@@ -41,7 +41,7 @@ def test_a_runs_phase_follows_what_its_worker_writes(tmp_path):
 
 
 def test_training_ends_at_the_budgets_whole_iterations(tmp_path):
-    from tasrp.progress import trained_env_steps
+    from tasrp.platform.progress import trained_env_steps
 
     config = '{"train": {"num_envs": 16, "rollout_length": 24}}'
     assert trained_env_steps(config, 1000) == 768  # 2 x 384; the remaining 232 never train

@@ -10,7 +10,7 @@ from dbfixtures import tiny_grid
 from sqlalchemy import func, select, update
 
 from tasrp.contract import LeaseLost
-from tasrp.queue import (
+from tasrp.platform.queue import (
     claim_group,
     claim_run,
     complete_run,
@@ -313,7 +313,7 @@ def _race(claimer, db_target: str, processes: int = 4) -> dict:
 
 def _claim_groups_until_empty(target: str, worker: str, start, results) -> None:
     """A worker process claiming seed groups of three until nothing is left."""
-    from tasrp.worker import same_program
+    from tasrp.platform.worker import same_program
 
     database = open_database(target)
     start.wait()

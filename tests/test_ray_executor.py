@@ -50,6 +50,6 @@ def test_a_grid_runs_as_one_ray_task_per_run(smoke_run, tmp_path):
     assert [(r.seed, r.status, r.attempts) for r in runs] == [
         (0, "done", 1), (1, "done", 1)  # each claimed once
     ]
-    # each by the task made for it (tasrp.executors.run_with_ray names them)
+    # each by the task made for it (tasrp.platform.executors.run_with_ray names them)
     assert [r.worker_id.split("-")[1] for r in runs] == [f"run{r.id}" for r in runs]
     assert sorted(set(rounds)) == [r.id for r in runs] and len(rounds) == 2 * 1 * 2

@@ -15,14 +15,14 @@ from reportdb import ALL_SCENARIOS, build_fixture_database, parse_markdown_table
 from sqlalchemy import select
 
 from tasrp.contract import EvaluationRow
-from tasrp.grid import parse_grid
-from tasrp.queue import claim_run, complete_run, enqueue_grid
+from tasrp.platform.grid import parse_grid
+from tasrp.platform.queue import claim_run, complete_run, enqueue_grid
+from tasrp.platform.results import write_curves, write_evaluations
 from tasrp.report import build
 from tasrp.report import figures as fg
 from tasrp.report import tables as tb
 from tasrp.report.data import load_report_data
 from tasrp.report.gate import default_tolerances, make_baseline
-from tasrp.results import write_curves, write_evaluations
 from tasrp.store.database import open_database
 from tasrp.store.schema import Run
 

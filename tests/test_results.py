@@ -11,8 +11,8 @@ from dbfixtures import tiny_grid
 from sqlalchemy import select
 
 from tasrp.contract import EvaluationRow, LeaseLost
-from tasrp.queue import claim_run, enqueue_grid
-from tasrp.results import (
+from tasrp.platform.queue import claim_run, enqueue_grid
+from tasrp.platform.results import (
     missing_evaluations,
     row_counts,
     write_artifact,

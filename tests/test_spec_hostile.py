@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tasrp.config import ConfigError, make_run_config
-from tasrp.grid import MAX_ALIAS_NODES, GridSpecError, parse_grid
+from tasrp.platform.grid import MAX_ALIAS_NODES, GridSpecError, parse_grid
 
 SHIPPED = sorted((ROOT / "experiments").glob("*.yaml"))
 SMOKE = SMOKE_GRID.read_text()

@@ -21,17 +21,16 @@ from entrypoint import ROOT
 from sqlalchemy import select, update
 
 from tasrp.contract import EvaluationRow, JobContext, JobStopped, LeaseLost
-from tasrp.executors import (
+from tasrp.platform.executors import (
     default_worker_count,
     start_local_workers,
     visible_gpus,
     worker_environments,
     workers_per_device,
 )
-from tasrp.provenance import capture, git_state, package_versions
-from tasrp.queue import claim_group, claim_run, enqueue_grid, experiment_id, queued_runs
-from tasrp.store.schema import Run
-from tasrp.worker import (
+from tasrp.platform.provenance import capture, git_state, package_versions
+from tasrp.platform.queue import claim_group, claim_run, enqueue_grid, experiment_id, queued_runs
+from tasrp.platform.worker import (
     DatabaseJobContext,
     JobUnavailableError,
     WorkerOptions,
@@ -41,6 +40,7 @@ from tasrp.worker import (
     run_worker,
     same_program,
 )
+from tasrp.store.schema import Run
 
 
 def _run(db, run_id: int = 1) -> Run:
@@ -252,7 +252,7 @@ def test_provenance_records_this_checkout_and_its_packages():
 
 
 def test_provenance_without_git_reads_the_image_build_variables(monkeypatch, tmp_path):
-    import tasrp.provenance as provenance
+    import tasrp.platform.provenance as provenance
 
     monkeypatch.setattr(provenance, "_SOURCE_ROOT", tmp_path)  # not a checkout
     monkeypatch.setenv("TASRP_GIT_COMMIT", "abc123")
@@ -511,7 +511,7 @@ def test_local_workers_are_started_with_the_seed_group(monkeypatch, tmp_path):
         def __init__(self, command, **kwargs):
             started.append((command, kwargs["env"]))
 
-    monkeypatch.setattr("tasrp.executors.subprocess.Popen", FakePopen)
+    monkeypatch.setattr("tasrp.platform.executors.subprocess.Popen", FakePopen)
     workers = start_local_workers(
         "sqlite:///secret.db", 2, experiment="e", checkpoints=tmp_path, lease_seconds=30.0,
         log_dir=tmp_path / "logs", gpus=[], seed_group=3,

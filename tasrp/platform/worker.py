@@ -1,7 +1,7 @@
 """A worker: claim a run, execute it through `tasrp.training.job.execute_run`, record the outcome.
 
 With `seed_group` > 1 the worker claims, with each run and in the same transaction
-(`tasrp.queue.claim_group`), up to `seed_group - 1` queued partners that differ from it
+(`tasrp.platform.queue.claim_group`), up to `seed_group - 1` queued partners that differ from it
 only in seed (equal `tasrp.config.program_config`) and trains
 them together through `tasrp.training.job.execute_group` (one vmapped program); every member keeps
 its own lease, checkpoint directory, results and outcome (docs/platform.md, "Seed groups").
@@ -28,12 +28,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tasrp import provenance
 from tasrp.config import RunConfig, is_config_hash, program_config
 from tasrp.contract import EvaluationRow, JobStopped, LeaseLost
-from tasrp.grid import config_from_json
-from tasrp.progress import ProgressCadence, progress_line
-from tasrp.queue import (
+from tasrp.platform import provenance
+from tasrp.platform.grid import config_from_json
+from tasrp.platform.progress import ProgressCadence, progress_line
+from tasrp.platform.queue import (
     DEFAULT_LEASE_SECONDS,
     Lease,
     claim_group,
@@ -47,10 +47,15 @@ from tasrp.queue import (
     report_progress,
     status_counts,
 )
-from tasrp.results import missing_evaluations, write_artifact, write_curves, write_evaluations
+from tasrp.platform.results import (
+    missing_evaluations,
+    write_artifact,
+    write_curves,
+    write_evaluations,
+)
 from tasrp.store.database import Database, open_database
 
-log = logging.getLogger("tasrp.worker")
+log = logging.getLogger("tasrp.platform.worker")
 
 ExecuteRun = Callable[[RunConfig, "DatabaseJobContext"], None]
 # A seed group's configs and contexts -> per member None (complete) or what ended it;
@@ -194,7 +199,7 @@ class WorkerOptions:
     # queued runs differing from it only in seed. 1: one run at a time. Not with run_id.
     seed_group: int = 1
     # Workers sharing this worker's device (set by `tasrp run`): with the group's size, what
-    # a run's wall time is divided by for its device time (tasrp.queue.complete_run).
+    # a run's wall time is divided by for its device time (tasrp.platform.queue.complete_run).
     device_workers: int = 1
 
 
@@ -355,7 +360,7 @@ def _record_outcome(
     """Record how the attempt ended (`error`: None when the job returned): released
     (JobStopped), lost (LeaseLost), retried or failed (any other error, or evaluation rounds
     missing after a return; the traceback or the rounds stored), else done. `sharing`: the
-    runs that had the device during the attempt (tasrp.queue's device time)."""
+    runs that had the device during the attempt (tasrp.platform.queue's device time)."""
     try:
         if isinstance(error, JobStopped):
             release_run(db, lease, time.monotonic() - started, sharing)

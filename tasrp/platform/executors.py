@@ -1,7 +1,7 @@
 """Where workers run: local subprocesses (one per GPU by default) or Ray tasks.
 
 Either way the database stays the source of truth: an executor only starts processes that
-claim runs through tasrp.queue, so local workers, Ray tasks and `tasrp worker` processes on
+claim runs through tasrp.platform.queue, so local workers, Ray tasks and `tasrp worker` processes on
 other hosts can serve one queue together.
 """
 
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from tasrp.worker import WorkerOptions, run_worker
+from tasrp.platform.worker import WorkerOptions, run_worker
 
 
 class ExecutorUnavailableError(RuntimeError):

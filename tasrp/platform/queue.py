@@ -27,7 +27,7 @@ from tasrp.store.database import Database
 from tasrp.store.schema import RUN_STATUSES, Attempt, Experiment, ExperimentRun, Run
 
 if TYPE_CHECKING:
-    from tasrp.grid import Grid
+    from tasrp.platform.grid import Grid
 
 DEFAULT_LEASE_SECONDS = 60.0
 ERROR_TEXT_LIMIT = 20_000
@@ -518,7 +518,7 @@ ATTEMPT_PROVENANCE = ("git_commit", "git_dirty", "python_version", "device_kind"
 
 
 def record_provenance(db: Database, lease: Lease, columns: dict[str, object]) -> None:
-    """Store the attempt's reproducibility record (tasrp.provenance) on the run row, and
+    """Store the attempt's reproducibility record (tasrp.platform.provenance) on the run row, and
     its commit, Python and device (`ATTEMPT_PROVENANCE`) on the open attempt row."""
     on_attempt = {k: columns[k] for k in ATTEMPT_PROVENANCE if k in columns}
     _update_owned(

@@ -1,6 +1,6 @@
 """Reproducibility capture for a run: code version, packages, Python, device.
 
-Stored with each attempt (tasrp.queue.record_provenance). The git commit comes from
+Stored with each attempt (tasrp.platform.queue.record_provenance). The git commit comes from
 TASRP_GIT_COMMIT and TASRP_GIT_DIRTY where they are set (a Docker image's build arguments;
 scripts/gpu.sh on the GPU machine, whose copy of the tree may carry a stale .git), else from
 the checkout the package was imported from.
