@@ -21,7 +21,7 @@ from sqlalchemy import ColumnElement, delete, func, insert, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from tasrp.contract import LeaseLost
+from tasrp.platform.lease import Lease, assert_owner, lost, owned
 from tasrp.store.clock import db_epoch
 from tasrp.store.database import Database
 from tasrp.store.schema import RUN_STATUSES, Attempt, Experiment, ExperimentRun, Run
@@ -33,17 +33,6 @@ DEFAULT_LEASE_SECONDS = 60.0
 ERROR_TEXT_LIMIT = 20_000
 _QUEUE_RETRIES = 3  # concurrent queuing of one grid on PostgreSQL can collide on the hash
 _GROUP_CLAIM_LOCK = 0x7A5B  # the advisory lock key of seed-group claims on PostgreSQL
-
-
-@dataclass(frozen=True)
-class Lease:
-    """A claimed run, held by `worker_id` for attempt number `attempt`."""
-
-    run_id: int
-    worker_id: str
-    attempt: int
-    config_hash: str
-    config_json: str
 
 
 @dataclass(frozen=True)
@@ -157,16 +146,6 @@ def experiment_id(db: Database, name: str) -> int:
 def _in_experiment(experiment: int) -> ColumnElement[bool]:
     """The run belongs to experiment `experiment` (its id)."""
     return Run.id.in_(select(ExperimentRun.run_id).where(ExperimentRun.experiment_id == experiment))
-
-
-def _owned(lease: Lease) -> ColumnElement[bool]:
-    """The lease's (run, worker, attempt) still holds the run."""
-    return (
-        (Run.id == lease.run_id)
-        & (Run.worker_id == lease.worker_id)
-        & (Run.attempts == lease.attempt)
-        & (Run.status == "running")
-    )
 
 
 def reclaim_expired(session: Session) -> int:
@@ -367,17 +346,6 @@ def _queued(session: Session, experiment: int | None, like: int | None) -> list[
     return [(row.id, row.config_json) for row in session.execute(query.order_by(Run.id))]
 
 
-def _lost(lease: Lease) -> LeaseLost:
-    return LeaseLost(f"run {lease.run_id} attempt {lease.attempt} is no longer {lease.worker_id}'s")
-
-
-def assert_owner(session: Session, lease: Lease) -> None:
-    """Lock the run row and check the lease is still ours; raises LeaseLost otherwise."""
-    held = session.scalar(select(Run.id).where(_owned(lease)).with_for_update())
-    if held is None:
-        raise _lost(lease)
-
-
 def _update_owned(
     db: Database,
     lease: Lease,
@@ -387,11 +355,11 @@ def _update_owned(
     """Update the run row if the lease is still ours (else LeaseLost) and then, in the same
     transaction, `then(session)` (the attempt row's share of the change)."""
     with db.session() as session:
-        done = session.execute(update(Run).where(_owned(lease)).values(**values)).rowcount
+        done = session.execute(update(Run).where(owned(lease)).values(**values)).rowcount
         if done == 1 and then is not None:
             then(session)
     if done != 1:
-        raise _lost(lease)
+        raise lost(lease)
 
 
 def _ending(
@@ -477,7 +445,7 @@ def fail_run(
         status = "failed" if permanent or lease.attempt >= max_attempts else "queued"
         session.execute(
             update(Run)
-            .where(_owned(lease))
+            .where(owned(lease))
             .values(
                 status=status,
                 error=f"attempt {lease.attempt}: {db.redact(error)}"[-ERROR_TEXT_LIMIT:],

@@ -17,7 +17,7 @@ from sqlalchemy.orm import Session
 
 from tasrp.config import RunConfig
 from tasrp.contract import EvaluationRow, file_sha256
-from tasrp.platform.queue import Lease, assert_owner
+from tasrp.platform.lease import Lease, assert_owner
 from tasrp.store.clock import db_epoch
 from tasrp.store.database import Database
 from tasrp.store.schema import Artifact, Curve, Evaluation

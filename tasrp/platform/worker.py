@@ -32,10 +32,10 @@ from tasrp.config import RunConfig, is_config_hash, program_config
 from tasrp.contract import EvaluationRow, JobStopped, LeaseLost
 from tasrp.platform import provenance
 from tasrp.platform.grid import config_from_json
+from tasrp.platform.lease import Lease
 from tasrp.platform.progress import ProgressCadence, progress_line
 from tasrp.platform.queue import (
     DEFAULT_LEASE_SECONDS,
-    Lease,
     claim_group,
     claim_run,
     complete_run,
