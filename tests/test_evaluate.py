@@ -24,12 +24,11 @@ from tasrp.training.evaluate import (
     episode_stats,
     evaluate_policies,
     evaluate_policy,
-    load_trajectory,
     round_keys,
     round_metrics,
-    save_trajectory,
 )
 from tasrp.training.train import PolicyParams, make_policy_apply
+from tasrp.trajectory import load_trajectory, save_trajectory
 
 DT = 0.02  # seconds per action (0.01 s x 2 physics steps)
 T = 8  # planted sequence length
@@ -289,5 +288,3 @@ def test_trajectory_file_round_trip_without_pickle(evaluated, tmp_path):
     expected = next((label for name, label in zip(flags, ("collision", "obstacle", "boundary"),
                                                    strict=True) if flags[name]), "truncated")
     assert loaded.outcome == expected
-    view = loaded.view()
-    assert view.uav_trajectories.shape == (2, points, 3)

@@ -20,7 +20,7 @@ from entrypoint import SMOKE_GRID
 from tasrp.config import make_run_config, program_config
 from tasrp.contract import EvaluationRow, JobContext, JobStopped
 from tasrp.platform.grid import expand, load_grid
-from tasrp.training.evaluate import evaluate_checkpoint, load_trajectory
+from tasrp.training.evaluate import evaluate_checkpoint
 from tasrp.training.job import (
     CHECKPOINT_NAME,
     Throughput,
@@ -30,6 +30,7 @@ from tasrp.training.job import (
     execute_run,
 )
 from tasrp.training.train import load_checkpoint
+from tasrp.trajectory import load_trajectory
 
 # The smoke grid's MAPPO run: its training and evaluation programs are in the suite's
 # compile cache once the smoke grid has run, and the module runs after it (`usefixtures`

@@ -25,20 +25,16 @@ from reportdb import (
     add_done_run,
     build_fixture_database,
     parse_markdown_table,
-    write_trajectory,
 )
 from scipy import stats as scipy_stats
 from typer.testing import CliRunner
 
-from tasrp.contract import file_sha256
 from tasrp.report import build
 from tasrp.report.cli import report_command
 from tasrp.report.data import (
     EVALUATION_METRICS,
-    TrajectoryFileError,
     builder_evaluations,
     load_report_data,
-    load_trajectory_file,
     pick_trajectories,
 )
 
@@ -170,35 +166,6 @@ def test_trajectory_artifacts_become_views_and_stale_files_are_reported(fixture_
     assert (bare.layout.arena_radius, bare.trajectory.arena_height) == (3.0, 3.0)
     assert (bare.outcome, bare.captured) == (None, None)
     assert bare.describe() == f"run {mappo0} (mappo, seed 0)"
-
-
-def test_trajectory_files_are_checked_and_missing_keys_named(tmp_path):
-    rng = np.random.default_rng(0)
-    good = write_trajectory(tmp_path / "good.npz", "blocking", rng)
-    assert load_trajectory_file(good, file_sha256(good))["eval_scenario"] == "blocking"
-    with pytest.raises(TrajectoryFileError, match="sha256 differs"):
-        load_trajectory_file(good, "0" * 64)
-    smaller = write_trajectory(tmp_path / "smaller.npz", "gate", rng,
-                               recorded={"arena_radius": 2.5, "arena_height": 2.0,
-                                         "outcome": "obstacle", "captured": False})
-    arrays = load_trajectory_file(smaller)
-    assert (arrays["arena_radius"], arrays["arena_height"]) == (2.5, 2.0)
-    assert (arrays["outcome"], arrays["captured"]) == ("obstacle", False)
-    future = write_trajectory(tmp_path / "future.npz", "gate", rng,
-                              recorded={"format": "tasrp-trajectory-v2"})
-    with pytest.raises(TrajectoryFileError, match="format 'tasrp-trajectory-v2'"):
-        load_trajectory_file(future)
-    partial = tmp_path / "partial.npz"
-    np.savez(partial, uav=np.zeros((3, 2, 3)), scenario=np.array("gate"))
-    with pytest.raises(TrajectoryFileError, match=r"missing keys \['target', 'obstacles'\]"):
-        load_trajectory_file(partial)
-    misshapen = tmp_path / "misshapen.npz"
-    np.savez(misshapen, uav=np.zeros((3, 3, 3)), target=np.zeros((4, 3)),
-             obstacles=np.zeros((5, 4)), scenario=np.array("maze"))
-    with pytest.raises(TrajectoryFileError) as err:
-        load_trajectory_file(misshapen)
-    for part in ("uav (3, 3, 3)", "obstacles (5, 4)", "lengths differ", "'maze'"):
-        assert part in str(err.value)
 
 
 def test_trajectory_choice_prefers_tasrp_then_the_lowest_seed(data, fixture_db):

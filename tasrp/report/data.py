@@ -40,7 +40,7 @@ import pandas as pd
 from sqlalchemy import select
 
 from tasrp.config import TEST_PROTOCOL, VALIDATION_SCENARIOS
-from tasrp.contract import TRAJECTORY_ARTIFACT, file_sha256
+from tasrp.contract import TRAJECTORY_ARTIFACT
 from tasrp.env.params import EnvParams
 from tasrp.report.figures import LayoutView, TrajectoryView
 from tasrp.report.tables import ATTEMPT_LIST_SEPARATOR
@@ -54,14 +54,9 @@ from tasrp.store.schema import (
     ExperimentRun,
     Run,
 )
+from tasrp.trajectory import Trajectory, TrajectoryFileError, load_trajectory
 
 DONE = "done"
-# Arrays every trajectory artifact must hold: UAV positions [T, 2, 3], target [T, 3],
-# obstacles [M, 5] (x, y, radius, height, active), all in metres, and the validation
-# scenario. The evaluation's files (tasrp.training.evaluate.save_trajectory) also carry `format`,
-# `arena_radius`, `arena_height`, `captured` and `outcome`, used where present.
-TRAJECTORY_KEYS = ("uav", "target", "obstacles")
-TRAJECTORY_FORMAT = "tasrp-trajectory-v1"  # tasrp.training.evaluate.TRAJECTORY_FORMAT
 
 RUN_FRAME_COLUMNS = (
     "run_id", "algorithm", "scenario", "noise", "seed", "status", "git_commit", "git_dirty",
@@ -86,10 +81,6 @@ _RUN_IDENTITY = ("algorithm", "scenario", "noise", "seed")
 class RunSelectionError(ValueError):
     """The runs asked for cannot be reported: an unknown experiment, or runs that a table
     would pool as the seeds of one cell while their configs differ beyond the seed."""
-
-
-class TrajectoryFileError(ValueError):
-    """A trajectory artifact cannot be drawn: unreadable, changed, or lacking arrays."""
 
 
 @dataclass(frozen=True)
@@ -329,12 +320,12 @@ def read_trajectories(
         path = path if path.is_absolute() else root / path
         run = by_id.loc[run_id]
         try:
-            arrays = load_trajectory_file(path, sha256)
+            episode = load_trajectory(path, sha256)
         except TrajectoryFileError as err:
             problems.append(f"run {run_id}: {err}")
             continue
         records.append(
-            _trajectory_record(run_id, run, path, arrays, arena_from_config(config_json))
+            _trajectory_record(run_id, run, path, episode, arena_from_config(config_json))
         )
     return tuple(records), tuple(problems)
 
@@ -350,81 +341,27 @@ def arena_from_config(config_json: str) -> tuple[float, float]:
     )
 
 
-def load_trajectory_file(path: Path, sha256: str | None = None) -> dict[str, Any]:
-    """The arrays of one trajectory `.npz`, checked against its recorded sha256.
-
-    Returns `uav [T, 2, 3]`, `target [T, 3]`, `obstacles [M, 5]` as float arrays,
-    `eval_scenario` (the validation scenario, from the file's `scenario` entry), and
-    `arena_radius`, `arena_height`, `outcome`, `captured` where the file records them.
-    Raises TrajectoryFileError naming the file and every missing or malformed entry.
-    """
-    if not path.is_file():
-        raise TrajectoryFileError(f"{path}: file not found")
-    if sha256 is not None and file_sha256(path) != sha256:
-        raise TrajectoryFileError(f"{path}: sha256 differs from the one recorded with the run")
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            stored = {key: npz[key] for key in npz.files}
-    except (OSError, ValueError) as err:
-        raise TrajectoryFileError(f"{path}: not a readable .npz ({err})") from None
-    required = (*TRAJECTORY_KEYS, "scenario")
-    absent = [key for key in required if key not in stored]
-    if absent:
-        raise TrajectoryFileError(
-            f"{path}: missing keys {absent}; found {sorted(stored)}; a trajectory artifact "
-            f"needs {list(required)}"
-        )
-    arrays = {key: np.asarray(stored[key], dtype=float) for key in TRAJECTORY_KEYS}
-    expected = {"uav": "[T, 2, 3]", "target": "[T, 3]", "obstacles": "[M, 5]"}
-    shapes_ok = {
-        "uav": arrays["uav"].ndim == 3 and arrays["uav"].shape[1:] == (2, 3),
-        "target": arrays["target"].ndim == 2 and arrays["target"].shape[1] == 3,
-        "obstacles": arrays["obstacles"].ndim == 2 and arrays["obstacles"].shape[1] == 5,
-    }
-    bad = [f"{k} {arrays[k].shape} (want {expected[k]})" for k, ok in shapes_ok.items() if not ok]
-    if arrays["uav"].shape[0] != arrays["target"].shape[0]:
-        bad.append(f"uav and target lengths differ ({arrays['uav'].shape[0]} vs "
-                   f"{arrays['target'].shape[0]})")
-    if not arrays["uav"].shape[0]:
-        bad.append("no time steps")
-    scenario = str(np.asarray(stored["scenario"]).item())
-    if scenario not in VALIDATION_SCENARIOS:
-        bad.append(f"scenario {scenario!r} (want one of {list(VALIDATION_SCENARIOS)})")
-    if "format" in stored and str(stored["format"].item()) != TRAJECTORY_FORMAT:
-        bad.append(f"format {str(stored['format'].item())!r} (want {TRAJECTORY_FORMAT!r})")
-    if bad:
-        raise TrajectoryFileError(f"{path}: malformed entries: {'; '.join(bad)}")
-    optional = {
-        "arena_radius": lambda v: float(v.item()),
-        "arena_height": lambda v: float(v.item()),
-        "outcome": lambda v: str(v.item()),
-        "captured": lambda v: bool(v.item()),
-    }
-    extras = {key: read(stored[key]) for key, read in optional.items() if key in stored}
-    return {**arrays, **extras, "eval_scenario": scenario}
-
-
 def _trajectory_record(
-    run_id: int, run: pd.Series, path: Path, arrays: dict[str, Any], arena: tuple[float, float]
+    run_id: int, run: pd.Series, path: Path, episode: Trajectory, arena: tuple[float, float]
 ) -> TrajectoryRecord:
     # The file's own arena size (the env that recorded it) wins over the stored config's.
-    radius = arrays.get("arena_radius", arena[0])
-    height = arrays.get("arena_height", arena[1])
-    scenario = arrays["eval_scenario"]
+    radius = arena[0] if episode.arena_radius is None else episode.arena_radius
+    height = arena[1] if episode.arena_height is None else episode.arena_height
+    scenario = episode.scenario
     layout = LayoutView(
         scenario=scenario,
-        obstacles=arrays["obstacles"],
+        obstacles=episode.obstacles,
         arena_radius=radius,
-        uav_starts=arrays["uav"][0],
-        target_start=arrays["target"][0],
+        uav_starts=episode.uav_pos[0],
+        target_start=episode.target_pos[0],
     )
     trajectory = TrajectoryView(
         scenario=scenario,
-        obstacles=arrays["obstacles"],
+        obstacles=episode.obstacles,
         arena_radius=radius,
         arena_height=height,
-        uav_trajectories=np.swapaxes(arrays["uav"], 0, 1),
-        target_trajectory=arrays["target"],
+        uav_trajectories=np.swapaxes(episode.uav_pos, 0, 1),
+        target_trajectory=episode.target_pos,
     )
     return TrajectoryRecord(
         run_id=int(run_id),
@@ -436,8 +373,8 @@ def _trajectory_record(
         path=path,
         layout=layout,
         trajectory=trajectory,
-        outcome=arrays.get("outcome"),
-        captured=arrays.get("captured"),
+        outcome=episode.outcome,
+        captured=episode.captured,
     )
 
 

@@ -14,7 +14,7 @@ per-instance `finished` mask freezes its statistics after that step.
     result = evaluate_policy(config, trainer.policy_params(state), trainer.policy_apply)
     result.rows            # list[EvaluationRow], scenario-major, rounds ascending
     result.trajectories    # {scenario: Trajectory} (instance 0 of round 0)
-    save_trajectory(path, result.trajectories["gate"]); load_trajectory(path)
+    tasrp.trajectory.save_trajectory(path, result.trajectories["gate"])
 
 Metric definitions and the trajectory file format: docs/evaluation.md.
 """
@@ -26,7 +26,6 @@ import math
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, NamedTuple
 
 import jax
@@ -36,11 +35,11 @@ import numpy as np
 from tasrp.config import TEST_PROTOCOL, VALIDATION_PROTOCOL, VALIDATION_SCENARIOS, RunConfig
 from tasrp.contract import EvaluationRow
 from tasrp.env.params import SCENARIOS, EnvParams
+from tasrp.trajectory import Trajectory
 
 Array = jax.Array
 PolicyApply = Callable[[Any, Array], Array]  # (params, obs [..., 2, 55]) -> mean [..., 2, 4]
 
-TRAJECTORY_FORMAT = "tasrp-trajectory-v1"
 # Folded into the eval seed's key on the validation protocol (any fixed value outside the
 # scenario indices 0-2 would do: "VAL" in ASCII).
 VALIDATION_STREAM = 0x56414C
@@ -189,52 +188,6 @@ def round_metrics(stats: EpisodeStats, action_dt: float) -> dict[str, Any]:
             "mean_length_s": float(np.mean(length) * action_dt),
         },
     }
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """One evaluation episode for Figures 7/8, world frame, metres.
-
-    uav_pos `[T, 2, 3]` and target_pos `[T, 3]` from the start (index 0) through the final
-    step (T = actions + 1); obstacles `[5, 5]` rows (x, y, radius, height, active); outcome
-    one of 'obstacle', 'boundary', 'collision', 'truncated' (a collision wins over a crash
-    of the same step only in this label; the rows count every flag).
-    """
-
-    scenario: str
-    uav_pos: np.ndarray
-    target_pos: np.ndarray
-    obstacles: np.ndarray
-    captured: bool
-    outcome: str
-    action_dt: float
-    arena_radius: float
-    arena_height: float
-
-    def view(self, label: str | None = None) -> Any:
-        """The report's `TrajectoryView` (Figure 8) of this episode."""
-        from tasrp.report.figures import TrajectoryView
-
-        return TrajectoryView(
-            scenario=label or self.scenario,
-            obstacles=self.obstacles,
-            arena_radius=self.arena_radius,
-            arena_height=self.arena_height,
-            uav_trajectories=np.swapaxes(self.uav_pos, 0, 1),
-            target_trajectory=self.target_pos,
-        )
-
-    def layout_view(self, label: str | None = None) -> Any:
-        """The report's `LayoutView` (Figure 7, top view) of this episode's layout."""
-        from tasrp.report.figures import LayoutView
-
-        return LayoutView(
-            scenario=label or self.scenario,
-            obstacles=self.obstacles,
-            arena_radius=self.arena_radius,
-            uav_starts=self.uav_pos[0],
-            target_start=self.target_pos[0],
-        )
 
 
 @dataclass(frozen=True)
@@ -504,51 +457,3 @@ def evaluate_checkpoint(
 
     policy_params = load_policy(checkpoint_path, config)
     return evaluate_policy(config, policy_params, make_policy_apply(config))
-
-
-def save_trajectory(path: str | os.PathLike[str], trajectory: Trajectory) -> Path:
-    """Write `trajectory` as an uncompressed `.npz` of plain arrays (no pickled objects).
-
-    Written to a temporary file in the same folder and renamed, so a reader never sees a
-    half-written file.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.npz")
-    arrays = {
-        "format": np.asarray(TRAJECTORY_FORMAT),
-        "scenario": np.asarray(trajectory.scenario),
-        "uav": trajectory.uav_pos,
-        "target": trajectory.target_pos,
-        "obstacles": trajectory.obstacles,
-        "captured": np.asarray(trajectory.captured),
-        "outcome": np.asarray(trajectory.outcome),
-        "action_dt": np.asarray(trajectory.action_dt),
-        "arena_radius": np.asarray(trajectory.arena_radius),
-        "arena_height": np.asarray(trajectory.arena_height),
-    }
-    try:
-        np.savez(tmp, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
-
-
-def load_trajectory(path: str | os.PathLike[str]) -> Trajectory:
-    """Read a file written by `save_trajectory` (with `allow_pickle=False`)."""
-    with np.load(path, allow_pickle=False) as data:
-        if "format" not in data or str(data["format"]) != TRAJECTORY_FORMAT:
-            raise ValueError(f"{path}: not a {TRAJECTORY_FORMAT} file")
-        return Trajectory(
-            scenario=str(data["scenario"]),
-            uav_pos=data["uav"],
-            target_pos=data["target"],
-            obstacles=data["obstacles"],
-            captured=bool(data["captured"]),
-            outcome=str(data["outcome"]),
-            action_dt=float(data["action_dt"]),
-            arena_radius=float(data["arena_radius"]),
-            arena_height=float(data["arena_height"]),
-        )

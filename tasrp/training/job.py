@@ -13,7 +13,7 @@ own checkpoint, curves, progress and evaluation, written through its own context
 
 Files in `ctx.checkpoint_dir`: `latest.msgpack` (the whole TrainState, `tasrp.training.checkpoint`;
 its iteration and PRNG key make a resumed run continue exactly as an uninterrupted one) and
-`trajectory-<scenario>.npz` (`tasrp.training.evaluate.save_trajectory`). Everything reaches the
+`trajectory-<scenario>.npz` (`tasrp.trajectory.save_trajectory`). Everything reaches the
 database only through `ctx`; the worker records wall time and outcome itself.
 See docs/evaluation.md ("The job") and docs/platform.md ("Seed groups").
 """
@@ -36,7 +36,7 @@ from tasrp.contract import (
     JobStopped,
     LeaseLost,
 )
-from tasrp.training.evaluate import EvaluationResult, evaluate_policies, save_trajectory
+from tasrp.training.evaluate import EvaluationResult, evaluate_policies
 from tasrp.training.train import (
     Trainer,
     TrainingDivergedError,
@@ -46,6 +46,7 @@ from tasrp.training.train import (
     save_checkpoint,
     seed_key,
 )
+from tasrp.trajectory import save_trajectory
 
 # Called as `on_outcome(index, outcome)` once a member's outcome is final (None: complete).
 OnOutcome = Callable[[int, "BaseException | None"], None]
