@@ -261,6 +261,26 @@ def make_run_config(
     return config
 
 
+def config_from_dict(data: dict[str, Any]) -> RunConfig:
+    """Rebuild a RunConfig from its `to_dict()` form (the JSON stored with a run)."""
+    names = ("env", "train", "tasrp", "trust_region", "eval")
+    sections = {name: dict(data[name]) for name in names}
+    scenario = sections["env"].pop("scenario")
+    noise = sections["env"].pop("noise")
+    return make_run_config(data["algorithm"], scenario, noise, data["seed"], **sections)
+
+
+def config_from_json(text: str) -> RunConfig:
+    """Rebuild a RunConfig from its canonical JSON; the hash must round-trip."""
+    config = config_from_dict(json.loads(text))
+    if config.canonical_json() != text:
+        raise ValueError(
+            "stored config JSON does not round-trip through this version of RunConfig "
+            "(fields were added, removed or renamed since it was queued)"
+        )
+    return config
+
+
 def _build_section(section: str, cls: type, overrides: dict[str, Any]) -> Any:
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}

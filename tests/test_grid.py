@@ -5,11 +5,10 @@ from __future__ import annotations
 import pytest
 from entrypoint import ROOT, SMOKE_GRID
 
-from tasrp.config import TrainConfig, make_run_config
+from tasrp.config import TrainConfig, config_from_json, make_run_config
 from tasrp.env.params import EnvParams
 from tasrp.platform.grid import (
     GridSpecError,
-    config_from_json,
     expand,
     load_grid,
     parse_spec,

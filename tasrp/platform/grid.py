@@ -23,7 +23,6 @@ Example (see experiments/ and docs/platform.md):
 from __future__ import annotations
 
 import itertools
-import json
 import math
 import re
 import reprlib
@@ -352,26 +351,6 @@ def spec_key(config_key: str) -> str:
     if config_key == "eval" or config_key.startswith("eval."):
         return config_key
     return f"base.{config_key}"
-
-
-def config_from_dict(data: dict[str, Any]) -> RunConfig:
-    """Rebuild a RunConfig from its `to_dict()` form (the JSON stored with a run)."""
-    names = ("env", "train", "tasrp", "trust_region", "eval")
-    sections = {name: dict(data[name]) for name in names}
-    scenario = sections["env"].pop("scenario")
-    noise = sections["env"].pop("noise")
-    return make_run_config(data["algorithm"], scenario, noise, data["seed"], **sections)
-
-
-def config_from_json(text: str) -> RunConfig:
-    """Rebuild a RunConfig from its canonical JSON; the hash must round-trip."""
-    config = config_from_dict(json.loads(text))
-    if config.canonical_json() != text:
-        raise ValueError(
-            "stored config JSON does not round-trip through this version of RunConfig "
-            "(fields were added, removed or renamed since it was queued)"
-        )
-    return config
 
 
 def spec_summary(grid: Grid) -> dict[str, Any]:

@@ -28,10 +28,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tasrp.config import RunConfig, is_config_hash, program_config
+from tasrp.config import RunConfig, config_from_json, is_config_hash, program_config
 from tasrp.contract import EvaluationRow, JobStopped, LeaseLost
 from tasrp.platform import provenance
-from tasrp.platform.grid import config_from_json
 from tasrp.platform.lease import Lease
 from tasrp.platform.progress import ProgressCadence, progress_line
 from tasrp.platform.queue import (
