@@ -844,6 +844,3 @@ def register_subcommands(main: typer.Typer) -> None:
 
 
 register_subcommands(app)
-
-if __name__ == "__main__":
-    app()
