@@ -163,7 +163,7 @@ def test_status_shows_a_run_whose_lease_expired_as_stale(two_runs):
 
 
 def test_env_show_writes_under_a_git_ignored_folder_by_default():
-    from tasrp.env.cli import show_command
+    from tasrp.cli.env import show_command
 
     default = inspect.signature(show_command).parameters["out"].default
     ignored = subprocess.run(

@@ -835,7 +835,7 @@ def db_merge(
 def register_subcommands(main: typer.Typer) -> None:
     """Attach the commands owned by other modules: `env`, `report` and `check`."""
     with _stdout_to_stderr():
-        from tasrp.env.cli import env_app
+        from tasrp.cli.env import env_app
     from tasrp.report.cli import check_command, report_command
 
     main.add_typer(env_app, name="env")

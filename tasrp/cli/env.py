@@ -30,7 +30,7 @@ def show_command(
     if scenario not in SCENARIOS:
         typer.echo(f"--scenario: {scenario!r} is not one of {list(SCENARIOS)}", err=True)
         raise typer.Exit(2)
-    from tasrp.env.render import show
+    from tasrp.cli.render import show
 
     written = show(scenario, seed, out, steps)
     for name, path in written.items():
