@@ -185,11 +185,8 @@ def test_db_upgrade_creates_and_current_reports(tmp_path):
 
 def test_worker_for_an_unknown_experiment_is_bad_input(results_db):
     result = _invoke("worker", "--db", str(results_db), "--experiment", "nope")
-    assert result.exit_code in (1, 2)
-    if result.exit_code == 1:  # the job module is not in this checkout yet
-        assert "tasrp.training.job" in result.stderr
-    else:
-        assert "no experiment named 'nope'" in result.stderr
+    assert result.exit_code == 2
+    assert "no experiment named 'nope'" in result.stderr
 
 
 def test_a_seed_group_below_one_is_bad_input(results_db, tmp_path):

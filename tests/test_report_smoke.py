@@ -24,13 +24,7 @@ from tasrp.report.data import load_report_data
 
 SCENARIOS = ("random", "blocking", "gate")
 
-pytestmark = [
-    pytest.mark.slow,
-    pytest.mark.skipif(
-        not (ROOT / "tasrp" / "training" / "job.py").exists(),
-        reason="tasrp.training.job not present",
-    ),
-]
+pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")

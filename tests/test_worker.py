@@ -32,11 +32,8 @@ from tasrp.platform.provenance import capture, git_state, package_versions
 from tasrp.platform.queue import claim_group, claim_run, enqueue_grid, experiment_id, queued_runs
 from tasrp.platform.worker import (
     DatabaseJobContext,
-    JobUnavailableError,
     WorkerOptions,
     install_stop_signals,
-    load_execute_group,
-    load_execute_run,
     run_worker,
     same_program,
 )
@@ -182,14 +179,6 @@ def test_a_worker_with_nothing_to_do_leaves_at_once(db, db_target, tmp_path):
 def test_an_unknown_experiment_is_a_key_error(db, db_target, tmp_path):
     with pytest.raises(KeyError):
         run_worker(_options(db_target, tmp_path, experiment="nope"), execute=lambda c, x: None)
-
-
-def test_missing_job_module_is_reported(monkeypatch):
-    monkeypatch.setitem(sys.modules, "tasrp.training.job", None)
-    with pytest.raises(JobUnavailableError, match=r"tasrp\.job\.execute_run"):
-        load_execute_run()
-    with pytest.raises(JobUnavailableError, match=r"tasrp\.job\.execute_group"):
-        load_execute_group()
 
 
 def test_stop_signals_set_the_stop_flag():

@@ -5,7 +5,7 @@
 """
 
 from tasrp.algos.base import Algorithm, Batch, LearnerState, PolicyOutput
-from tasrp.algos.registry import ALGORITHMS, build_algorithm, register
+from tasrp.algos.registry import ALGORITHMS, build_algorithm
 
 __all__ = [
     "ALGORITHMS",
@@ -14,5 +14,4 @@ __all__ = [
     "LearnerState",
     "PolicyOutput",
     "build_algorithm",
-    "register",
 ]

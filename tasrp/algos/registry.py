@@ -15,7 +15,7 @@ from tasrp.algos.hatrpo import build_hatrpo
 from tasrp.algos.macpo import build_macpo
 from tasrp.algos.mappo import build_mappo
 from tasrp.algos.tasrp import build_tasrp
-from tasrp.config import ABLATION_FLAGS, ALGORITHM_NAMES, RunConfig
+from tasrp.config import ABLATION_FLAGS, RunConfig
 
 Builder = Callable[[RunConfig], Algorithm]
 
@@ -26,15 +26,6 @@ ALGORITHMS: dict[str, Builder] = {
     "macpo": build_macpo,
     **{name: build_tasrp for name in ABLATION_FLAGS},
 }
-
-
-def register(name: str, builder: Builder) -> None:
-    """Add an algorithm (its name must be one of ALGORITHM_NAMES, not yet registered)."""
-    if name not in ALGORITHM_NAMES:
-        raise KeyError(f"{name!r} is not an algorithm name; expected one of {ALGORITHM_NAMES}")
-    if name in ALGORITHMS:
-        raise KeyError(f"{name!r} is already registered")
-    ALGORITHMS[name] = builder
 
 
 def build_algorithm(config: RunConfig) -> Algorithm:

@@ -1,6 +1,6 @@
 """The `tasrp` command line: queue grids, run workers, watch progress, read results.
 
-Exit codes: 0 success; 1 the work did not finish (failed runs, a missing job, a database
+Exit codes: 0 success; 1 the work did not finish (failed runs, a database
 error); 2 bad input (a grid spec, an option, an unknown experiment or run), with nothing
 queued and the database untouched. Heavy modules (jax, SQLAlchemy engines, rich tables)
 are imported inside the commands so that `tasrp --help` stays fast.
@@ -271,8 +271,6 @@ def run(
 
     Example: tasrp run experiments/paper-main.yaml --seed-group 3
     """
-    import importlib.util
-
     with _stdout_to_stderr():
         from tasrp.platform.grid import MAX_CELLS, GridSpecError, load_grid
         from tasrp.platform.queue import enqueue_grid, experiment_id, status_counts
@@ -280,16 +278,13 @@ def run(
         spec = load_grid(grid, max_cells=max_cells or MAX_CELLS)
     except GridSpecError as err:
         _fail(str(err), EXIT_BAD_INPUT)
-    if not queue_only:
-        if executor is Executor.ray:
-            from tasrp.platform.executors import ExecutorUnavailableError, import_ray
+    if not queue_only and executor is Executor.ray:
+        from tasrp.platform.executors import ExecutorUnavailableError, import_ray
 
-            try:
-                import_ray()
-            except ExecutorUnavailableError as err:
-                _fail(str(err), EXIT_BAD_INPUT)
-        if importlib.util.find_spec("tasrp.training.job") is None:
-            _fail("tasrp.training.job.execute_run is not in this checkout yet: use --queue-only")
+        try:
+            import_ray()
+        except ExecutorUnavailableError as err:
+            _fail(str(err), EXIT_BAD_INPUT)
 
     from tasrp.store.database import database_url
 
@@ -448,7 +443,6 @@ def worker(
 
     with _stdout_to_stderr():
         from tasrp.platform.worker import (
-            JobUnavailableError,
             WorkerOptions,
             default_worker_id,
             install_stop_signals,
@@ -474,8 +468,6 @@ def worker(
     install_stop_signals(stop)
     try:
         summary = run_worker(options, stop_requested=stop)
-    except JobUnavailableError as err:
-        _fail(str(err))
     except KeyError:
         _fail(f"no experiment named {experiment!r}", EXIT_BAD_INPUT)
     outcome = vars(summary)

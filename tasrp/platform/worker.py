@@ -65,31 +65,18 @@ OnOutcome = Callable[[int, BaseException | None], None]
 DEFAULT_CHECKPOINTS = "checkpoints"
 
 
-class JobUnavailableError(RuntimeError):
-    """`tasrp.training.job.execute_run` (or `execute_group`) cannot be imported."""
-
-
-def _load_job(name: str) -> Callable[..., object]:
-    """Import a job entry point lazily (it pulls in jax and the training core)."""
-    try:
-        import tasrp.training.job as job
-    except ModuleNotFoundError as err:
-        if err.name != "tasrp.training.job":
-            raise
-        raise JobUnavailableError(f"tasrp.training.job.{name} is not in this checkout") from None
-    if not hasattr(job, name):
-        raise JobUnavailableError(f"tasrp.training.job.{name} is not in this checkout yet")
-    return getattr(job, name)
-
-
 def load_execute_run() -> ExecuteRun:
-    """`tasrp.training.job.execute_run`, imported lazily."""
-    return _load_job("execute_run")  # type: ignore[return-value]
+    """`tasrp.training.job.execute_run`, imported lazily (it pulls in jax and the training core)."""
+    from tasrp.training.job import execute_run
+
+    return execute_run
 
 
 def load_execute_group() -> ExecuteGroup:
     """`tasrp.training.job.execute_group`, imported lazily."""
-    return _load_job("execute_group")  # type: ignore[return-value]
+    from tasrp.training.job import execute_group
+
+    return execute_group
 
 
 def default_worker_id() -> str:
