@@ -119,10 +119,8 @@ class StackedActors:
         """Independent initial parameters per agent (leaves `[A, ...]`).
 
         One `init` per agent, then stacked, rather than a vmapped init (which batches the
-        orthogonal initialiser's QR decompositions): on the CPU with jaxlib 0.10.2, the training
-        program's init with a vmapped actor init at [256, 256] never returned (CPU idle) in
-        every trial, and ran with the legacy runtime (`--xla_cpu_use_thunk_runtime=false`) or
-        with this per-agent init.
+        orthogonal initialiser's QR decompositions): the vmapped one can hang the CPU
+        backend (docs/BENCHMARKS.md "Measurements cited by code comments").
         """
         sample = jnp.zeros((1, obs_size), jnp.float32)
         keys = jax.random.split(key, self.num_agents)

@@ -8,9 +8,10 @@ the reset, then the done envs are compacted (`jnp.nonzero` with a fixed size) in
 first always runs, further ones only on the rare steps where more envs finish, so a step
 costs ceil(done / reset_slots) rounds rather than a draw for every env, also when the step
 is vmapped over seeds, where a `lax.cond` would compute both branches. Keeping the first
-round inside the loop compiles the reset once, not twice (a quarter less XLA compile time
-for the step on the CPU). The fresh episode of env b comes from env b's own key exactly as
-in `PursuitEnv.step`, so both give identical trajectories.
+round inside the loop compiles the reset once, not twice (less XLA compile time:
+docs/BENCHMARKS.md "Measurements cited by code comments"). The fresh episode of env b
+comes from env b's own key exactly as in `PursuitEnv.step`, so both give identical
+trajectories.
 """
 
 from __future__ import annotations

@@ -339,8 +339,8 @@ CARRIED_PHYSICS = frozenset(
 def forget_recomputed_physics(state: State) -> State:
     """`state` (one env or a batch) with every MJX data field outside CARRIED_PHYSICS
     zeroed: stepping it gives the same states, observations and rewards as stepping
-    `state`, bit for bit, and as a checkpoint it compresses to about three quarters (a
-    paper-main run at 1,024 envs: 5.5 MB gzipped, 4.1 MB so).
+    `state`, bit for bit, and as a checkpoint it compresses better (docs/BENCHMARKS.md
+    "Measurements cited by code comments").
     """
 
     def keep_or_zero(path: tuple[Any, ...], leaf: Array) -> Array:

@@ -51,7 +51,8 @@ _VALUE_REPR_LIMIT = 200
 MAX_CELLS = 100_000  # `tasrp run --max-cells` raises it
 MAX_ALIAS_NODES = 10_000  # YAML nodes that aliases may add to the document's own
 MAX_DEPTH = 32  # nesting of YAML collections (a spec needs 4)
-# libyaml's loader where built (10x faster; it also caps nesting), else PyYAML's own.
+# libyaml's loader where built (faster, docs/BENCHMARKS.md; it also caps nesting), else
+# PyYAML's own.
 _SafeLoader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 # Formats at most a few hundred characters of any value, however large or recursive.
 _value_repr = reprlib.Repr()

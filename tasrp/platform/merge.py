@@ -1,13 +1,13 @@
 """Merging one results database into another: the finished runs of device sessions into the
-committed results database (issue 7).
+committed results database.
 
 Only runs that are `done` move: their row (provenance, wall time, throughput), attempts
 (each claim's worker, commit, device and time), curves, evaluations, experiment
 memberships, and their `trajectory` artifacts, whose files are copied into
 `artifact_dir/<config_hash>/` and recorded by a path relative to `artifact_root` (the
 folder `tasrp report` runs from), so the target needs no GPU machine's paths. Final
-training-state checkpoints are not carried (9 MB each at 1,024 envs, most of it env
-state); a merged run keeps its policy only in the device session's own checkpoint folder.
+training-state checkpoints are not carried (large, and most of each is env state); a
+merged run keeps its policy only in the device session's own checkpoint folder.
 
 A run is identified by its config hash. A done run already in the target is left alone, so
 merging the same source twice changes nothing; a target run that is not done (queued by a

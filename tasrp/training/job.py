@@ -52,9 +52,9 @@ from tasrp.trajectory import save_trajectory
 OnOutcome = Callable[[int, "BaseException | None"], None]
 
 CHECKPOINT_NAME = "latest.msgpack"
-# The TrainState of the paper's 1,024 envs is 9.2 MB and, at SPEC §8's 6-minute target, a
-# chunk lasts about a second, so saving after every chunk would spend much of the run on
-# disk writes; a chunk is saved when this much time has passed since the last save, before
+# Saving after every chunk would spend much of a run on disk writes (a TrainState is
+# megabytes, a chunk about a second: docs/BENCHMARKS.md "Measurements cited by code
+# comments"); a chunk is saved when this much time has passed since the last save, before
 # stopping, and at the end of training. A crash loses at most this much training.
 CHECKPOINT_EVERY_S = 60.0
 
