@@ -19,8 +19,9 @@ from tasrp.platform.grid import parse_grid
 from tasrp.platform.queue import claim_run, complete_run, enqueue_grid
 from tasrp.platform.results import write_curves, write_evaluations
 from tasrp.report import build
+from tasrp.report import calibration as cal
 from tasrp.report import figures as fg
-from tasrp.report import tables as tb
+from tasrp.report import table_types as tt
 from tasrp.report.data import load_report_data
 from tasrp.report.gate import default_tolerances, make_baseline
 from tasrp.store.database import open_database
@@ -119,17 +120,17 @@ def test_calibration_rows_hold_the_planted_rates_shares_and_curves(database, rep
         assert tasrp[scenario] == "0.812 / 0.125 / 0.000 / 0.00 %"
     # mappo: success 9 / 16, obstacle 5 / 16, boundary 1 / 16, collisions 1 of 16 episodes.
     assert mappo["random"] == "0.562 / 0.312 / 0.062 / 6.25 %"
-    assert mappo["gate"] == tb.MISSING
+    assert mappo["gate"] == tt.MISSING
     assert "mappo noise=clean scenario=gate" in mappo["missing"]
     assert tasrp["policy_std"] == "0.620" and tasrp["entropy"] == "1.250"
     assert tasrp["lambda_c"] == "3.000 (inside (0, 10): 75 % of points)"
-    assert mappo["policy_std"] == "1.300" and mappo["entropy"] == tb.NOT_RECORDED
+    assert mappo["policy_std"] == "1.300" and mappo["entropy"] == cal.NOT_RECORDED
     assert mappo["lambda_c"] == "none (no multiplier)"
     assert "FAIL" not in tasrp["check"] and "success >= 0.75: ok" in tasrp["check"]
     assert "lambda_c in (0, cap) mostly: ok" in tasrp["check"]
     assert "collisions <= 0.5 %: FAIL" in mappo["check"] and "std < 1: FAIL" in mappo["check"]
     for algorithm in ("happo", "hatrpo", "macpo"):
-        assert rows[algorithm]["check"] == tb.MISSING
+        assert rows[algorithm]["check"] == tt.MISSING
         assert rows[algorithm]["missing"].endswith("experiments/calibration/fidelity.yaml")
     frame = pd.read_csv(report / "calibration.csv")
     row = frame[frame["algorithm"] == "mappo"].iloc[0]
@@ -150,7 +151,7 @@ def test_a_lambda_c_mostly_at_a_bound_fails_its_check():
                           "cell_config": json.dumps({"tasrp": {"lagrange_max": 4.0}})}])
     curves = pd.DataFrame({"run_id": 1, "env_step": [1, 2, 3, 4], "metric": "lambda_c",
                            "value": [0.0, 4.0, 4.0, 1.0]})  # cap 4: one point inside
-    table = tb.build_calibration_table(evaluations, runs, curves)
+    table = cal.build_calibration_table(evaluations, runs, curves)
     row = table.frame[table.frame["algorithm"] == "macpo"].iloc[0]
     assert row["lambda_c_inside_share"] == pytest.approx(0.25)
     assert "lambda_c in (0, cap) mostly: FAIL" in row["check"]

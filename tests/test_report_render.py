@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 from scipy import stats as scipy_stats
 
-from tasrp.report import figures, tables
+from tasrp.report import figures, table_types, table_writers, tables
 from tasrp.report import paper_values as pv
 
 SCENARIOS = ("random", "blocking", "gate")
@@ -137,19 +137,19 @@ def test_table6_collision_cell_is_the_per_run_total_averaged_over_runs(frames, a
 def test_table6_marks_missing_cells_with_the_grid_that_fills_them(all_tables):
     table = all_tables["table6"]
     gate = _row(table, scenario="gate", metric="success_rate", algorithm="mappo")
-    assert gate["ours"] == tables.MISSING
+    assert gate["ours"] == table_types.MISSING
     assert "algorithm=mappo noise=clean scenario=gate" in gate["missing"]
     assert "no evaluation on this scenario" in gate["missing"]
     assert gate["missing"].endswith("experiments/paper-main.yaml")
     assert math.isnan(gate["ours_mean"]) and gate["n_runs"] == 0
     assert _row(table, scenario="random", metric="success_rate", algorithm="mappo")["ours"] != (
-        tables.MISSING
+        table_types.MISSING
     )
     missing = {(m.algorithm, m.scenario) for m in table.missing}
     expected = {(a, s) for a in ("happo", "hatrpo", "macpo") for s in SCENARIOS}
     assert missing == expected | {("mappo", "gate")}
     assert all(m.grid == "experiments/paper-main.yaml" for m in table.missing)
-    assert (table.frame["ours"] == tables.MISSING).sum() == (3 * 3 + 1) * 4
+    assert (table.frame["ours"] == table_types.MISSING).sum() == (3 * 3 + 1) * 4
 
 
 def test_table7_interval_is_per_policy_over_its_rounds_and_matches_scipy(frames, all_tables):
@@ -172,7 +172,7 @@ def test_table7_interval_is_per_policy_over_its_rounds_and_matches_scipy(frames,
     assert cell["ours"] == f"[{low:.3f}, {high:.3f}]" and cell["n_rounds"] == 10
     assert cell["paper"] == "[0.136, 0.164]"
     macpo = _row(table, scenario="gate", metric="success_rate", algorithm="macpo")
-    assert macpo["ours"] == tables.MISSING and macpo["paper"] == "[0.450, 0.650]"
+    assert macpo["ours"] == table_types.MISSING and macpo["paper"] == "[0.450, 0.650]"
 
 
 def test_table2_ranges_and_partial_scenarios_are_missing(frames, all_tables):
@@ -184,7 +184,7 @@ def test_table2_ranges_and_partial_scenarios_are_missing(frames, all_tables):
     assert cell["ours"] == f"{min(means):.3f}–{max(means):.3f}"
     assert cell["paper"] == "0.75–0.79"
     mappo = _row(table, algorithm="mappo", metric="obstacle_crash_rate")
-    assert mappo["ours"] == tables.MISSING  # two of three scenarios is not a range
+    assert mappo["ours"] == table_types.MISSING  # two of three scenarios is not a range
     assert "no evaluation on gate" in mappo["missing"]
     assert _row(table, algorithm="hatrpo", metric="inter_uav_collisions")["paper"] == "1–4"
 
@@ -206,7 +206,7 @@ def test_table9_averages_rates_sums_counts_and_marks_noise_gaps(frames, all_tabl
     collisions = _row(table, algorithm="tasrp", noise="clean", metric="inter_uav_collisions")
     assert collisions["ours_value"] == pytest.approx(counts)
     gap = _row(table, algorithm="mappo", noise="noisy", metric="success_rate")
-    assert gap["ours"] == tables.MISSING
+    assert gap["ours"] == table_types.MISSING
     assert gap["missing"].endswith("experiments/paper-noise.yaml")
     assert _row(table, algorithm="happo", noise="clean", metric="success_rate")["paper"] == "0.673"
 
@@ -222,7 +222,7 @@ def test_table10_ablation_cells(frames, all_tables):
     assert cell["paper"] == "0.69"
     gap = _row(table, scenario="blocking", metric="inter_uav_collisions",
                algorithm="tasrp-no-gate-no-cost")
-    assert gap["ours"] == tables.MISSING and gap["paper"] == "7"
+    assert gap["ours"] == table_types.MISSING and gap["paper"] == "7"
     assert gap["missing"].endswith("experiments/paper-ablation.yaml")
 
 
@@ -243,7 +243,7 @@ def test_table8_wall_time_throughput_and_ratio(frames, all_tables):
     assert cell["devices"] == "NVIDIA H100, cpu"
     assert cell["ours_env_steps"] == "n/a"  # the fixture has no env_steps_done column
     assert cell["ours_num_envs"] == "n/a"  # nor num_envs
-    assert _row(table, algorithm="macpo")["ours_hours"] == tables.MISSING
+    assert _row(table, algorithm="macpo")["ours_hours"] == table_types.MISSING
     assert {m.algorithm for m in table.missing} == {"happo", "hatrpo", "macpo"}
 
 
@@ -285,10 +285,10 @@ def test_unrecorded_metric_is_missing_for_that_metric_only(frames):
     gappy.loc[gappy.algorithm == "mappo", "boundary_crash_rate"] = np.nan
     table6 = tables.build_table6(gappy, runs, bootstrap_reps=0)
     cell = _row(table6, scenario="random", metric="boundary_crash_rate", algorithm="mappo")
-    assert cell["ours"] == tables.MISSING
+    assert cell["ours"] == table_types.MISSING
     assert "metric=boundary_crash_rate (metric not recorded)" in cell["missing"]
     assert _row(table6, scenario="random", metric="success_rate", algorithm="mappo")["ours"] != (
-        tables.MISSING
+        table_types.MISSING
     )
     table2 = tables.build_table2(gappy, runs)
     reason = _row(table2, algorithm="mappo", metric="boundary_crash_rate")["missing"]
@@ -299,7 +299,7 @@ def test_no_evaluations_at_all_gives_an_all_missing_table(frames):
     evaluations, runs = frames
     built = tables.build_all_tables(evaluations.iloc[0:0], runs, bootstrap_reps=0)
     for name in ("table2", "table6", "table7", "table9", "table10"):
-        assert (built[name].frame["ours"] == tables.MISSING).all(), name
+        assert (built[name].frame["ours"] == table_types.MISSING).all(), name
         assert built[name].provenance.run_ids == ()
     assert len(built["table6"].missing) == 5 * 3  # every (method, scenario)
 
@@ -347,7 +347,7 @@ def _latex_rows(text):
 
 def test_writers_parse_back(all_tables, tmp_path):
     table = all_tables["table6"]
-    paths = tables.write_table(table, tmp_path, "main")
+    paths = table_writers.write_table(table, tmp_path, "main")
     assert {p.name for p in paths.values()} == {"main.md", "main.tex", "main.csv", "main.json"}
 
     header, rows = _markdown_rows(paths["md"].read_text(encoding="utf-8"))
@@ -356,7 +356,7 @@ def test_writers_parse_back(all_tables, tmp_path):
 
     latex = paths["tex"].read_text(encoding="utf-8")
     header, rows = _latex_rows(latex)
-    assert header == [tables.latex_escape(c) for c in table.display_columns]
+    assert header == [table_writers.latex_escape(c) for c in table.display_columns]
     assert len(rows) == len(table.frame) and all(len(r) == len(header) for r in rows)
     first = rows[0]
     assert first[:5] == ["random", r"success\_rate", "tasrp", first[3], r"0.79 $\pm$ 0.02"]
@@ -373,17 +373,17 @@ def test_writers_parse_back(all_tables, tmp_path):
 
 
 def test_markdown_lists_missing_cells_and_provenance(all_tables):
-    text = tables.to_markdown(all_tables["table10"])
+    text = table_writers.to_markdown(all_tables["table10"])
     assert text.startswith("**Table 10.")
     assert "Missing cells (12):" in text  # four variants without runs x three scenarios
     assert "- Runs (3): r-nocost-0, r-tasrp-0, r-tasrp-1" in text
 
 
 def test_latex_escape():
-    assert tables.latex_escape("a_b & 50% #1 {x} ~ ^ \\") == (
+    assert table_writers.latex_escape("a_b & 50% #1 {x} ~ ^ \\") == (
         r"a\_b \& 50\% \#1 \{x\} \textasciitilde{} \textasciicircum{} \textbackslash{}"
     )
-    assert tables.latex_escape("0.1 ± 0.2, 1–2") == r"0.1 $\pm$ 0.2, 1--2"
+    assert table_writers.latex_escape("0.1 ± 0.2, 1–2") == r"0.1 $\pm$ 0.2, 1--2"
 
 
 # --------------------------------------------------------------------------- figures

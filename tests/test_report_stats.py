@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from tasrp.report import paper_values, stats, tables
+from tasrp.report import paper_values, stats, table_types, tables
 
 
 def test_t_critical_is_the_papers_2_262_for_ten_rounds():
@@ -226,4 +226,4 @@ def test_table7_gives_each_policy_its_own_ten_round_interval_beside_the_seed_iqm
             assert (mine["ours_iqm_low"] <= mine["ours_iqm"]).all()
             assert (mine["ours_iqm"] <= mine["ours_iqm_high"]).all()
     happo = frame[frame["algorithm"] == "happo"]
-    assert len(happo) == 3 * 2 and (happo["ours"] == tables.MISSING).all()
+    assert len(happo) == 3 * 2 and (happo["ours"] == table_types.MISSING).all()

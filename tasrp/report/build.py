@@ -20,10 +20,13 @@ import pandas as pd
 
 from tasrp.config import TEST_PROTOCOL, VALIDATION_PROTOCOL, TrainConfig
 from tasrp.env.params import SCENARIOS
+from tasrp.report import calibration as cal
 from tasrp.report import claims as cl
 from tasrp.report import figures as fg
 from tasrp.report import html as report_html
 from tasrp.report import paper_values as pv
+from tasrp.report import table_types as tt
+from tasrp.report import table_writers as tw
 from tasrp.report import tables as tb
 from tasrp.report.data import (
     ReportData,
@@ -113,10 +116,10 @@ def build_report(
     built = datetime.now(UTC).isoformat(timespec="seconds")
     written: list[Path] = []
     items: dict[str, dict[str, Any]] = {}
-    built_tables: dict[str, tb.ReportTable] = {}
+    built_tables: dict[str, tt.ReportTable] = {}
     for request in table_names:
         table = build_table(request, used, options, built_tables)
-        paths = list(tb.write_table(table, out, table.name).values())
+        paths = list(tw.write_table(table, out, table.name).values())
         items[table.name] = _table_item(request, table, used, paths, data.database, built, scenario)
         written += paths
     pngs: dict[str, str] = {}
@@ -169,14 +172,14 @@ def build_tables(
     *,
     training_scenario: str | None = None,
     experiments: Sequence[str] = (),
-) -> tuple[list[tb.ReportTable], dict[str, Any]]:
+) -> tuple[list[tt.ReportTable], dict[str, Any]]:
     """The named tables (TABLE_NAMES keys) built from the database, written nowhere, and
     the build's summary (`index.json`'s `last_build`: database, runs used, budget)."""
     table_names, _ = resolve_request(tables, [], False)
     data, used, options = load_for_report(
         db_url, training_scenario=training_scenario, experiments=experiments
     )
-    built: dict[str, tb.ReportTable] = {}
+    built: dict[str, tt.ReportTable] = {}
     chosen = [build_table(request, used, options, built) for request in table_names]
     now = datetime.now(UTC).isoformat(timespec="seconds")
     return chosen, _last_build(data, used, now, options.training_scenario, experiments)
@@ -206,8 +209,8 @@ def build_table(
     request: str,
     data: ReportData,
     options: BuildOptions,
-    built: dict[str, tb.ReportTable] | None = None,
-) -> tb.ReportTable:
+    built: dict[str, tt.ReportTable] | None = None,
+) -> tt.ReportTable:
     """One table (a TABLE_NAMES key) from data already restricted to one training scenario.
 
     `built` (by output name) holds the tables already built from the same data and
@@ -221,8 +224,8 @@ def build_table(
     runs = data.done_runs
     scenario = options.training_scenario
     boot = {"bootstrap_reps": options.bootstrap_reps}
-    builders: dict[str, Callable[[], tb.ReportTable]] = {
-        "calibration": lambda: tb.build_calibration_table(
+    builders: dict[str, Callable[[], tt.ReportTable]] = {
+        "calibration": lambda: cal.build_calibration_table(
             builder_evaluations(calibration.evaluations), calibration.done_runs,
             calibration.curves, scenario,
         ),
@@ -237,7 +240,7 @@ def build_table(
         ),
     }
 
-    def table_named(name: str) -> tb.ReportTable:
+    def table_named(name: str) -> tt.ReportTable:
         if name not in built:
             built[name] = builders[TABLE_REQUESTS[name]]()
         return built[name]
@@ -308,8 +311,8 @@ def _provenance(runs: pd.DataFrame) -> dict[str, list[str]]:
     """Runs, and the commits (marked `(dirty)`) and devices of every one of their attempts."""
     return {
         "runs": [str(r) for r in sorted(runs["run_id"])],
-        "commits": list(tb.listed_values(runs, "commits", "git_commit")),
-        "devices": list(tb.listed_values(runs, "devices", "device_name")),
+        "commits": list(tt.listed_values(runs, "commits", "git_commit")),
+        "devices": list(tt.listed_values(runs, "devices", "device_name")),
     }
 
 
@@ -330,7 +333,7 @@ def _base_item(
 
 
 def _table_item(
-    request: str, table: tb.ReportTable, data: ReportData, paths: Sequence[Path],
+    request: str, table: tt.ReportTable, data: ReportData, paths: Sequence[Path],
     database: str, built: str, scenario: str,
 ) -> dict[str, Any]:
     item = _base_item("table", request, table.name, table.caption, paths, database, built,
@@ -346,17 +349,17 @@ def describe_figure_gap(gap: str, figure: str = "") -> str:
     subject, _, what = gap.partition(":")
     if figure == "diagnostics":
         return (
-            f"{tb.MISSING}: {subject} recorded no {what} curve; the training loop records it "
-            f"from issue 30 on (rerun {tb.GRID_FILES['calibration']})"
+            f"{tt.MISSING}: {subject} recorded no {what} curve; the training loop records it "
+            f"from issue 30 on (rerun {tt.GRID_FILES['calibration']})"
         )
     if subject == "trajectory":
         return (
-            f"{tb.MISSING}: no trajectory artifact of a done clean run on the {what} scenario; "
-            f"fill with {tb.GRID_FILES['main']}"
+            f"{tt.MISSING}: no trajectory artifact of a done clean run on the {what} scenario; "
+            f"fill with {tt.GRID_FILES['main']}"
         )
     return (
-        f"{tb.MISSING}: algorithm={subject} series={what} (no data from done clean runs); "
-        f"fill with {tb.grid_for(subject, 'clean')}"
+        f"{tt.MISSING}: algorithm={subject} series={what} (no data from done clean runs); "
+        f"fill with {tt.grid_for(subject, 'clean')}"
     )
 
 

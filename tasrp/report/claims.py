@@ -23,7 +23,7 @@ import pandas as pd
 
 from tasrp.config import TrainConfig
 from tasrp.report import paper_values as pv
-from tasrp.report.tables import MissingCell, Provenance, ReportTable
+from tasrp.report.table_types import MissingCell, Provenance, ReportTable
 
 HOLDS = "holds"
 FAILS = "does not hold"

@@ -226,9 +226,9 @@ def _show_tables(
 
 
 def format_tables(built: list[Any], output_format: TableFormat) -> str:
-    """The tables (tasrp.report.tables.ReportTable) as one text in `output_format`: md,
+    """The tables (tasrp.report.table_types.ReportTable) as one text in `output_format`: md,
     tex and csv one after the other (a blank line between), json one object by name."""
-    from tasrp.report import tables as tb
+    from tasrp.report import table_writers as tw
 
     if output_format is TableFormat.json:
         documents = {
@@ -243,8 +243,8 @@ def format_tables(built: list[Any], output_format: TableFormat) -> str:
         }
         return json.dumps(documents, indent=2, default=str) + "\n"
     render = {
-        TableFormat.md: tb.to_markdown,
-        TableFormat.tex: tb.to_latex,
+        TableFormat.md: tw.to_markdown,
+        TableFormat.tex: tw.to_latex,
         TableFormat.csv: lambda item: item.frame.to_csv(index=False),
     }[output_format]
     return "\n".join(render(item) for item in built)
@@ -258,7 +258,7 @@ def print_table(console: Any, item: Any) -> None:
 
     from rich.table import Table
 
-    from tasrp.report.tables import MISSING
+    from tasrp.report.table_types import MISSING
 
     columns = [c for c in item.display_columns if c != "missing"]
     shown = Table(title=item.caption, title_justify="left", show_lines=False)

@@ -43,7 +43,7 @@ from tasrp.config import TEST_PROTOCOL, VALIDATION_SCENARIOS
 from tasrp.contract import TRAJECTORY_ARTIFACT
 from tasrp.env.params import EnvParams
 from tasrp.report.figures import LayoutView, TrajectoryView
-from tasrp.report.tables import ATTEMPT_LIST_SEPARATOR
+from tasrp.report.table_types import ATTEMPT_LIST_SEPARATOR
 from tasrp.store.database import Database, open_database
 from tasrp.store.schema import (
     Artifact,

@@ -16,7 +16,7 @@ from typing import Any
 
 import pandas as pd
 
-from tasrp.report.tables import MISSING, ReportTable
+from tasrp.report.table_types import MISSING, ReportTable
 
 HTML_FILE = "index.html"
 VERDICT_CLASSES = {"holds": "holds", "does not hold": "fails", "not measured": "unmeasured"}
