@@ -17,15 +17,12 @@ from tasrp.algos import build_algorithm
 from tasrp.algos.rollout import init_normalizers
 from tasrp.config import make_run_config
 from tasrp.env import PursuitEnv
+from tasrp.training.episode_stats import EpisodeStats, StepOutcome, episode_stats, round_metrics
 from tasrp.training.evaluate import (
-    EpisodeStats,
     ScenarioEvaluator,
-    StepOutcome,
-    episode_stats,
     evaluate_policies,
     evaluate_policy,
     round_keys,
-    round_metrics,
 )
 from tasrp.training.train import PolicyParams, make_policy_apply
 from tasrp.trajectory import load_trajectory, save_trajectory
