@@ -16,6 +16,18 @@ ARCHITECTURE = ROOT / "docs" / "architecture.md"
 NOT_IMPORTABLE = ("tasrp.store.migrations",)
 
 
+def narrower_rules(text: str) -> dict[str, tuple[str, ...]]:
+    """{package: the only modules outside it it may import} from `| `pkg` | `a`, `b` |` rows."""
+    rules = {}
+    for row in re.finditer(r"^\|\s*`([\w.]+)`\s*\|([^|]*)\|\s*$", text, re.MULTILINE):
+        rules[row.group(1)] = tuple(re.findall(r"`([\w.]+)`", row.group(2)))
+    return rules
+
+
+def within(module: str, names: tuple[str, ...]) -> bool:
+    return any(module == name or module.startswith(name + ".") for name in names)
+
+
 def layer_table(text: str) -> dict[str, int]:
     """{module or package: layer} from the rows `| N | `a`, `b` | ... |` of the table."""
     layers: dict[str, int] = {}
@@ -90,6 +102,32 @@ def test_every_module_has_a_layer_and_imports():
 
 def test_no_module_imports_from_a_layer_above_its_own():
     assert upward_imports(layer_table(ARCHITECTURE.read_text())) == []
+
+
+def narrower_violations(rules: dict[str, tuple[str, ...]]) -> list[str]:
+    problems = []
+    for module, path in package_modules().items():
+        for package, allowed in rules.items():
+            if not within(module, (package,)):
+                continue
+            tree = ast.parse(path.read_text(), str(path))
+            for target in sorted(imported_modules(tree, module, path.name == "__init__.py")):
+                if not within(target, (package, *allowed)):
+                    problems.append(f"{module} imports {target} (outside {package}: {allowed})")
+    return problems
+
+
+def test_the_report_imports_only_the_store_the_trajectories_and_the_config():
+    rules = narrower_rules(ARCHITECTURE.read_text())
+    assert "tasrp.report" in rules
+    assert narrower_violations(rules) == []
+
+
+def test_a_narrower_rule_is_enforced():
+    # Without the store among the report's allowed imports, report.data's reads are flagged.
+    rules = {"tasrp.report": ("tasrp.trajectory", "tasrp.config", "tasrp.env.params")}
+    assert any(p.startswith("tasrp.report.data imports tasrp.store") for p in
+               narrower_violations(rules))
 
 
 def test_an_upward_import_is_reported():

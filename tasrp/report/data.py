@@ -3,7 +3,8 @@
 Only runs whose status is `done` count as results: the rows of a queued, running or
 failed run may be partial, so they are left out of the evaluation, curve and trajectory
 frames and listed in `ReportData.unfinished` instead. The database is opened through the
-store (`tasrp.store.open_database`), read-only and without migrating it.
+store (`tasrp.store.open_database`), read-only and without migrating it; every query is
+`tasrp.store.report_queries`'.
 
 Frames (one row per ...):
 
@@ -37,26 +38,14 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from sqlalchemy import select
 
 from tasrp.config import TEST_PROTOCOL, VALIDATION_SCENARIOS
-from tasrp.contract import TRAJECTORY_ARTIFACT
 from tasrp.env.params import EnvParams
 from tasrp.report.figures import LayoutView, TrajectoryView
 from tasrp.report.table_types import ATTEMPT_LIST_SEPARATOR
+from tasrp.store import report_queries as queries
 from tasrp.store.database import Database, open_database
-from tasrp.store.schema import (
-    Artifact,
-    Attempt,
-    Curve,
-    Evaluation,
-    Experiment,
-    ExperimentRun,
-    Run,
-)
 from tasrp.trajectory import Trajectory, TrajectoryFileError, load_trajectory
-
-DONE = "done"
 
 RUN_FRAME_COLUMNS = (
     "run_id", "algorithm", "scenario", "noise", "seed", "status", "git_commit", "git_dirty",
@@ -75,7 +64,6 @@ EVALUATION_FRAME_COLUMNS = (
 CURVE_FRAME_COLUMNS = (
     "run_id", "algorithm", "scenario", "noise", "seed", "env_step", "metric", "value",
 )
-_RUN_IDENTITY = ("algorithm", "scenario", "noise", "seed")
 
 
 class RunSelectionError(ValueError):
@@ -122,12 +110,12 @@ class ReportData:
 
     @property
     def done_runs(self) -> pd.DataFrame:
-        return self.runs[self.runs["status"] == DONE]
+        return self.runs[self.runs["status"] == queries.DONE]
 
     @property
     def unfinished(self) -> pd.DataFrame:
         """Runs that are not results (queued, running, failed)."""
-        return self.runs[self.runs["status"] != DONE]
+        return self.runs[self.runs["status"] != queries.DONE]
 
     def for_training_scenario(self, training_scenario: str) -> ReportData:
         """The same data restricted to runs trained on `training_scenario` (every status)."""
@@ -192,16 +180,7 @@ def load_report_data(db_url: str, artifact_root: str | Path | None = None) -> Re
 
 def read_runs(db: Database) -> pd.DataFrame:
     """Every run with its status and provenance: `[runs, RUN_FRAME_COLUMNS]`, by run id."""
-    membership = select(ExperimentRun.run_id, Experiment.name, Experiment.spec_path).join(
-        Experiment, Experiment.id == ExperimentRun.experiment_id
-    )
-    attempt_columns = (Attempt.run_id, Attempt.git_commit, Attempt.git_dirty, Attempt.device_name)
-    with db.session(write=False) as session:
-        runs = session.scalars(select(Run).order_by(Run.id)).all()
-        members = session.execute(membership.order_by(Experiment.name)).all()
-        attempts = session.execute(
-            select(*attempt_columns).order_by(Attempt.run_id, Attempt.number)
-        ).all()
+    runs, members, attempts = queries.runs_with_provenance(db)
     commits: dict[int, list[str | None]] = {}
     devices: dict[int, list[str | None]] = {}
     for run_id, commit, dirty, device in attempts:
@@ -261,18 +240,8 @@ def _joined(values: Sequence[str | None]) -> str | None:
 def read_evaluations(db: Database) -> pd.DataFrame:
     """Evaluation rounds of done runs joined with the run's identity:
     `[rounds, EVALUATION_FRAME_COLUMNS]`, ordered by run, validation scenario, round."""
-    identity = [getattr(Run, c) for c in _RUN_IDENTITY]
-    metrics = [getattr(Evaluation, c) for c in EVALUATION_METRICS]
-    query = (
-        select(Run.id, *identity, Evaluation.scenario, Evaluation.round, Evaluation.instances,
-               *metrics)
-        .join(Evaluation, Evaluation.run_id == Run.id)
-        .where(Run.status == DONE)
-        .order_by(Run.id, Evaluation.scenario, Evaluation.round)
-    )
-    with db.session(write=False) as session:
-        rows = session.execute(query).all()
-    frame = pd.DataFrame([tuple(r) for r in rows], columns=list(EVALUATION_FRAME_COLUMNS))
+    rows = queries.done_evaluations(db, EVALUATION_METRICS)
+    frame = pd.DataFrame(rows, columns=list(EVALUATION_FRAME_COLUMNS))
     # None (undefined, e.g. no capture in a round) becomes NaN so that means skip it.
     optional = [c for c in EVALUATION_METRICS if c != "inter_uav_collisions"]
     frame[optional] = frame[optional].astype(float)
@@ -282,16 +251,7 @@ def read_evaluations(db: Database) -> pd.DataFrame:
 def read_curves(db: Database) -> pd.DataFrame:
     """Training-curve points of done runs: `[points, CURVE_FRAME_COLUMNS]`; NULL values
     (NaN reported by the job, e.g. a window without finished episodes) are dropped."""
-    identity = [getattr(Run, c) for c in _RUN_IDENTITY]
-    query = (
-        select(Run.id, *identity, Curve.env_step, Curve.metric, Curve.value)
-        .join(Curve, Curve.run_id == Run.id)
-        .where(Run.status == DONE, Curve.value.is_not(None))
-        .order_by(Run.id, Curve.metric, Curve.env_step)
-    )
-    with db.session(write=False) as session:
-        rows = session.execute(query).all()
-    frame = pd.DataFrame([tuple(r) for r in rows], columns=list(CURVE_FRAME_COLUMNS))
+    frame = pd.DataFrame(queries.done_curves(db), columns=list(CURVE_FRAME_COLUMNS))
     frame["value"] = frame["value"].astype(float)
     return frame
 
@@ -305,14 +265,7 @@ def read_trajectories(
     recorded sha256, or lacks arrays is not drawn; its problem names the run and path.
     """
     root = Path.cwd() if artifact_root is None else Path(artifact_root)
-    query = (
-        select(Artifact.run_id, Artifact.path, Artifact.sha256, Run.config_json)
-        .join(Run, Run.id == Artifact.run_id)
-        .where(Artifact.kind == TRAJECTORY_ARTIFACT, Run.status == DONE)
-        .order_by(Artifact.run_id, Artifact.path)
-    )
-    with db.session(write=False) as session:
-        artifacts = session.execute(query).all()
+    artifacts = queries.done_trajectory_artifacts(db)
     by_id = runs.set_index("run_id")
     records, problems = [], []
     for run_id, stored_path, sha256, config_json in artifacts:
@@ -414,7 +367,7 @@ def check_one_config_per_cell(runs: pd.DataFrame) -> None:
     training scenario, noise, evaluation protocol) while their configs differ beyond the
     seed: say which settings differ and in which experiments the runs are, so
     `--experiment` can choose. Runs of different protocols never share a table."""
-    done = runs[runs["status"] == DONE]
+    done = runs[runs["status"] == queries.DONE]
     problems = []
     cells = done.groupby(["algorithm", "scenario", "noise", "protocol"])
     for (algorithm, scenario, noise, _), cell in cells:
@@ -447,7 +400,7 @@ def select_runs(data: ReportData, experiments: Sequence[str] = ()) -> ReportData
 
 def training_scenarios(runs: pd.DataFrame) -> list[str]:
     """The training layout distributions of the done runs, sorted."""
-    return sorted(runs.loc[runs["status"] == DONE, "scenario"].unique())
+    return sorted(runs.loc[runs["status"] == queries.DONE, "scenario"].unique())
 
 
 def pick_trajectories(
