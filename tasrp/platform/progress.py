@@ -1,7 +1,8 @@
 """What `tasrp status` and `tasrp run` show: per-experiment counts, per-run progress and
 phase, ETAs, live bars on a terminal and plain progress lines elsewhere.
 
-A snapshot is read in one short read transaction; rendering never touches the database.
+A snapshot is read in one short read transaction (`tasrp.store.status_queries`); rendering
+never touches the database.
 ETA of a run: remaining env steps / its last reported throughput. Overall ETA: remaining
 env steps of every unfinished run / the summed throughput of the running ones.
 
@@ -20,11 +21,9 @@ from collections.abc import Hashable
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from sqlalchemy import func, select
-
-from tasrp.store.clock import db_epoch
 from tasrp.store.database import Database
-from tasrp.store.schema import RUN_STATUSES, Attempt, Experiment, ExperimentRun, Run
+from tasrp.store.schema import RUN_STATUSES
+from tasrp.store.status_queries import status_rows
 
 
 @dataclass(frozen=True)
@@ -145,56 +144,33 @@ def read_status(db: Database, experiment: str | None = None) -> StatusSnapshot:
 
     KeyError if `experiment` does not exist.
     """
-    with db.session(write=False) as session:
-        per_experiment = session.execute(
-            select(Experiment.name, Run.status, func.count())
-            .join(ExperimentRun, ExperimentRun.experiment_id == Experiment.id)
-            .join(Run, Run.id == ExperimentRun.run_id)
-            .group_by(Experiment.name, Run.status)
-        ).all()
-        names = session.scalars(select(Experiment.name).order_by(Experiment.id)).all()
-        lease_left = (Run.lease_expires_at - db_epoch()).label("lease_left")
-        attempt_start = (
-            select(Attempt.env_steps_start)
-            .where(Attempt.run_id == Run.id, Attempt.outcome == "running")
-            .order_by(Attempt.number.desc())
-            .limit(1)
-            .correlate(Run)
-            .scalar_subquery()
-            .label("attempt_start")
-        )
-        query = select(Run, lease_left, attempt_start).order_by(Run.id)
-        if experiment is not None:
-            if experiment not in names:
-                raise KeyError(experiment)
-            query = query.join(ExperimentRun, ExperimentRun.run_id == Run.id).join(
-                Experiment, Experiment.id == ExperimentRun.experiment_id
-            ).where(Experiment.name == experiment)
-        rows = session.execute(query).all()
+    names, per_experiment, rows = status_rows(db, experiment)
     experiments = {name: {status: 0 for status in RUN_STATUSES} for name in names}
     for name, status, count in per_experiment:
         experiments[name][status] = count
     runs = tuple(
         RunProgress(
-            id=run.id,
-            algorithm=run.algorithm,
-            scenario=run.scenario,
-            noise=run.noise,
-            seed=run.seed,
-            status=run.status,
-            attempts=run.attempts,
-            max_attempts=run.max_attempts,
-            worker_id=run.worker_id,
-            env_steps_done=run.env_steps_done,
-            total_env_steps=run.total_env_steps,
-            steps_per_second=run.steps_per_second,
-            lease_left_s=lease_left if run.status == "running" else None,
-            wall_time_s=run.wall_time_s,
-            error=run.error,
-            trained_env_steps=trained_env_steps(run.config_json, run.total_env_steps),
-            attempt_env_steps_start=attempt_start if run.status == "running" else None,
+            id=row["id"],
+            algorithm=row["algorithm"],
+            scenario=row["scenario"],
+            noise=row["noise"],
+            seed=row["seed"],
+            status=row["status"],
+            attempts=row["attempts"],
+            max_attempts=row["max_attempts"],
+            worker_id=row["worker_id"],
+            env_steps_done=row["env_steps_done"],
+            total_env_steps=row["total_env_steps"],
+            steps_per_second=row["steps_per_second"],
+            lease_left_s=row["lease_left_s"] if row["status"] == "running" else None,
+            wall_time_s=row["wall_time_s"],
+            error=row["error"],
+            trained_env_steps=trained_env_steps(row["config_json"], row["total_env_steps"]),
+            attempt_env_steps_start=(
+                row["attempt_env_steps_start"] if row["status"] == "running" else None
+            ),
         )
-        for run, lease_left, attempt_start in rows
+        for row in rows
     )
     return StatusSnapshot(experiments=experiments, runs=runs)
 
