@@ -43,7 +43,7 @@ def runs_list(
 
     Example: tasrp runs list --experiment paper-main --algorithm tasrp --status done
     """
-    from tasrp.platform.export import run_rows
+    from tasrp.store.export_queries import run_rows
     from tasrp.store.schema import RUN_STATUSES
 
     if run_status is not None and run_status not in RUN_STATUSES:
@@ -96,7 +96,8 @@ def runs_show(
 
     Example: tasrp runs show 3
     """
-    from tasrp.platform.export import find_run, run_details
+    from tasrp.platform.export import run_details
+    from tasrp.store.export_queries import find_run
 
     database = open_db(db)
     try:
@@ -163,7 +164,8 @@ def export(
 
     Example: tasrp export attempts --db registry/results.db --format json
     """
-    from tasrp.platform.export import EXPORT_COLUMNS, table_rows, write_csv, write_json
+    from tasrp.platform.export import write_csv, write_json
+    from tasrp.store.export_queries import EXPORT_COLUMNS, table_rows
 
     database = open_db(db)
     try:

@@ -168,7 +168,7 @@ def _run_ray(
     database: Database, url: str, experiment: str, checkpoints: Path, lease_seconds: float
 ) -> None:
     from tasrp.platform.executors import run_with_ray
-    from tasrp.platform.export import run_rows
+    from tasrp.store.export_queries import run_rows
 
     def queued() -> list[int]:
         rows = run_rows(database, experiment, filters={"status": "queued"})
