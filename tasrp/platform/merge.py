@@ -30,20 +30,24 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from sqlalchemy import delete, insert, select
 from sqlalchemy.exc import DatabaseError
 
 from tasrp.config import is_config_hash
 from tasrp.contract import CHECKPOINT_ARTIFACT, TRAJECTORY_ARTIFACT, file_sha256
 from tasrp.store.database import Database
-from tasrp.store.schema import (
-    Artifact,
-    Attempt,
-    Curve,
-    Evaluation,
-    Experiment,
-    ExperimentRun,
-    Run,
+from tasrp.store.merge_queries import (
+    add_to_experiments,
+    delete_run,
+    done_config_hashes,
+    experiment_named,
+    insert_artifact,
+    insert_experiment,
+    insert_run,
+    insert_run_rows,
+    rows_of_run,
+    run_with_hash,
+    source_tables,
+    update_experiment,
 )
 
 ARTIFACT_KINDS = (CHECKPOINT_ARTIFACT, TRAJECTORY_ARTIFACT)
@@ -94,10 +98,6 @@ class MergePlan:
     artifact_root: Path
 
 
-def _columns(row: Any, exclude: tuple[str, ...] = ("id",)) -> dict[str, Any]:
-    return {c.key: getattr(row, c.key) for c in row.__table__.columns if c.key not in exclude}
-
-
 def _shown(value: Any) -> str:
     return repr(value if not isinstance(value, str) else value[:80])
 
@@ -119,40 +119,42 @@ def _relative(path: Path, root: Path) -> str:
         ) from None
 
 
-def _check_run(run: Run) -> None:
-    """The run's identity, before it names anything on disk."""
-    if not _is_id(run.id):
-        raise MergeRefusedError(f"source run id {_shown(run.id)} is not an integer")
-    if not is_config_hash(run.config_hash):
+def _check_run(run: dict[str, Any]) -> None:
+    """The run's identity (its columns), before it names anything on disk."""
+    run_id, config_hash = run["id"], run["config_hash"]
+    if not _is_id(run_id):
+        raise MergeRefusedError(f"source run id {_shown(run_id)} is not an integer")
+    if not is_config_hash(config_hash):
         raise MergeRefusedError(
-            f"source run {run.id}: config_hash {_shown(run.config_hash)} is not 64 lowercase "
+            f"source run {run_id}: config_hash {_shown(config_hash)} is not 64 lowercase "
             "hex digits"
         )
-    if hashlib.sha256(str(run.config_json).encode()).hexdigest() != run.config_hash:
+    if hashlib.sha256(str(run["config_json"]).encode()).hexdigest() != config_hash:
         raise MergeRefusedError(
-            f"source run {run.id}: config_hash {run.config_hash[:12]} is not the sha256 of its "
+            f"source run {run_id}: config_hash {config_hash[:12]} is not the sha256 of its "
             "config_json"
         )
 
 
 def _trajectory(
-    artifact: Artifact, config_hash: str, source_checkpoints: Path, artifact_dir: Path
+    artifact: dict[str, Any], config_hash: str, source_checkpoints: Path, artifact_dir: Path
 ) -> tuple[dict[str, Any], Path, Path]:
-    """A trajectory file's row, where the worker left it (`source_checkpoints/<hash>/<name>`,
-    wherever the source machine kept it) and where it goes (`artifact_dir/<hash>/<name>`)."""
-    name = Path(str(artifact.path)).name
+    """A trajectory file's row (`artifact`, without ids), where the worker left it
+    (`source_checkpoints/<hash>/<name>`, wherever the source machine kept it) and where it
+    goes (`artifact_dir/<hash>/<name>`)."""
+    name = Path(str(artifact["path"])).name
     label = f"run {config_hash[:12]}"
     if name in ("", ".", ".."):
-        raise MergeRefusedError(f"{label}: artifact path {_shown(artifact.path)} names no file")
+        raise MergeRefusedError(f"{label}: artifact path {_shown(artifact['path'])} names no file")
     source = source_checkpoints / config_hash / name
     destination = artifact_dir / config_hash / name
     if not _inside(destination, artifact_dir):  # e.g. a symlinked <hash> folder
         raise MergeRefusedError(f"{label}: {destination} resolves outside {artifact_dir}")
     if not source.is_file():
         raise MergeError(f"{label}: trajectory file {source} is missing")
-    if file_sha256(source) != artifact.sha256:
+    if file_sha256(source) != artifact["sha256"]:
         raise MergeError(f"{label}: {source} differs from its recorded sha256")
-    return _columns(artifact, ("id", "run_id")), source, destination
+    return artifact, source, destination
 
 
 def read_source(
@@ -175,14 +177,8 @@ def _read_source(
     source: Database, source_checkpoints: Path, artifact_dir: Path, artifact_root: Path
 ) -> MergePlan:
     with source.session(write=False) as session:
-        experiments = [
-            _columns(e) | {"source_id": e.id} for e in session.scalars(select(Experiment))
-        ]
-        runs = list(session.scalars(select(Run).order_by(Run.id)))
-        memberships = session.execute(
-            select(ExperimentRun.experiment_id, ExperimentRun.run_id)
-        ).all()
-    experiment_names = {e.pop("source_id"): e["name"] for e in experiments}
+        experiments, runs, memberships = source_tables(session)
+    experiment_names = {e.pop("id"): e["name"] for e in experiments}
     members: dict[int, list[str]] = {}
     for experiment_id, run_id in memberships:
         if experiment_id not in experiment_names:
@@ -192,42 +188,33 @@ def _read_source(
 
     plan = MergePlan(experiments, [], 0, artifact_root)
     for run in runs:
-        if run.status != "done":
+        if run["status"] != "done":
             plan.not_done += 1
             continue
         _check_run(run)
+        run_id, config_hash = run["id"], run["config_hash"]
         with source.session(write=False) as session:
-            curves = [
-                _columns(c, ("id", "run_id"))
-                for c in session.scalars(select(Curve).where(Curve.run_id == run.id))
-            ]
-            evaluations = [
-                _columns(e, ("id", "run_id"))
-                for e in session.scalars(select(Evaluation).where(Evaluation.run_id == run.id))
-            ]
-            attempts = [
-                _columns(a, ("id", "run_id"))
-                for a in session.scalars(select(Attempt).where(Attempt.run_id == run.id))
-            ]
-            artifacts = list(session.scalars(select(Artifact).where(Artifact.run_id == run.id)))
-        if not evaluations:
+            rows = rows_of_run(session, run_id)
+        if not rows["evaluations"]:
             raise MergeRefusedError(
-                f"source run {run.id} ({run.config_hash[:12]}) is done but has no evaluations"
+                f"source run {run_id} ({config_hash[:12]}) is done but has no evaluations"
             )
-        unknown = sorted({str(a.kind) for a in artifacts} - set(ARTIFACT_KINDS))
+        artifacts = rows["artifacts"]
+        unknown = sorted({str(a["kind"]) for a in artifacts} - set(ARTIFACT_KINDS))
         if unknown:
             raise MergeRefusedError(
-                f"source run {run.id}: artifact kinds {unknown} are not among {ARTIFACT_KINDS}"
+                f"source run {run_id}: artifact kinds {unknown} are not among {ARTIFACT_KINDS}"
             )
         trajectories = [
-            _trajectory(a, run.config_hash, source_checkpoints, artifact_dir)
+            _trajectory(a, config_hash, source_checkpoints, artifact_dir)
             for a in artifacts
-            if a.kind == TRAJECTORY_ARTIFACT
+            if a["kind"] == TRAJECTORY_ARTIFACT
         ]
+        columns = {key: value for key, value in run.items() if key != "id"}
         plan.runs.append(
             SourceRun(
-                _columns(run), curves, evaluations, attempts, trajectories,
-                members.get(run.id, []),
+                columns, rows["curves"], rows["evaluations"], rows["attempts"], trajectories,
+                members.get(run_id, []),
             )
         )
     return plan
@@ -242,12 +229,8 @@ def _metrics(curves: list[dict[str, Any]], evaluations: list[dict[str, Any]]) ->
 
 
 def _target_metrics(session: Any, run_id: int) -> Any:
-    curves = session.scalars(select(Curve).where(Curve.run_id == run_id))
-    evaluations = session.scalars(select(Evaluation).where(Evaluation.run_id == run_id))
-    return _metrics(
-        [_columns(c, ("id", "run_id")) for c in curves],
-        [_columns(e, ("id", "run_id")) for e in evaluations],
-    )
+    rows = rows_of_run(session, run_id, ("curves", "evaluations"))
+    return _metrics(rows["curves"], rows["evaluations"])
 
 
 def _check_target(plan: MergePlan, target: Database, prefer: Prefer | None) -> dict[str, Prefer]:
@@ -255,20 +238,18 @@ def _check_target(plan: MergePlan, target: Database, prefer: Prefer | None) -> d
     conflicts: dict[str, Prefer] = {}
     with target.session(write=False) as session:
         for experiment in plan.experiments:
-            existing = session.scalar(
-                select(Experiment).where(Experiment.name == experiment["name"])
-            )
-            if existing is not None and existing.spec_yaml != experiment["spec_yaml"]:
+            existing = experiment_named(session, experiment["name"])
+            if existing is not None and existing["spec_yaml"] != experiment["spec_yaml"]:
                 raise MergeRefusedError(
                     f"experiment {experiment['name']!r} has another spec in {target.url}: an "
                     "experiment holds exactly the cells of its spec; rename the grid in the "
                     "source or merge into another database"
                 )
         for run in plan.runs:
-            existing = session.scalar(select(Run).where(Run.config_hash == run.config_hash))
-            if existing is None or existing.status != "done":
+            existing = run_with_hash(session, run.config_hash)
+            if existing is None or existing["status"] != "done":
                 continue
-            if _target_metrics(session, existing.id) == _metrics(run.curves, run.evaluations):
+            if _target_metrics(session, existing["id"]) == _metrics(run.curves, run.evaluations):
                 continue
             if prefer is None:
                 raise MergeRefusedError(
@@ -305,16 +286,15 @@ def merge_into(plan: MergePlan, target: Database, prefer: Prefer | None = None) 
     report = MergeReport(not_done=plan.not_done)
     with target.session() as session:
         for values in plan.experiments:
-            existing = session.scalar(select(Experiment).where(Experiment.name == values["name"]))
+            existing = experiment_named(session, values["name"])
             if existing is None:
-                session.execute(insert(Experiment), [values])
-            elif values["updated_at"] > existing.updated_at:
-                for key, value in values.items():
-                    setattr(existing, key, value)
+                insert_experiment(session, values)
+            elif values["updated_at"] > existing["updated_at"]:
+                update_experiment(session, existing["id"], values)
             report.experiments.append(values["name"])
 
     with target.session(write=False) as session:
-        done_in_target = set(session.scalars(select(Run.config_hash).where(Run.status == "done")))
+        done_in_target = done_config_hashes(session)
     todo = []
     for run in plan.runs:
         if run.config_hash in done_in_target and run.config_hash not in replace:
@@ -342,38 +322,21 @@ def _write_runs(
 ) -> None:
     for run in todo:
         with target.session() as session:
-            existing = session.scalar(select(Run).where(Run.config_hash == run.config_hash))
+            existing = run_with_hash(session, run.config_hash)
             if (
                 existing is not None
-                and existing.status == "done"
+                and existing["status"] == "done"
                 and run.config_hash not in replace
             ):  # a concurrent merge won
                 report.already_there.append(run.config_hash)
                 continue
             if existing is not None:
-                session.execute(delete(Run).where(Run.id == existing.id))
-            run_id = session.scalar(insert(Run).values(run.columns).returning(Run.id))
-            if run.curves:
-                session.execute(insert(Curve), [c | {"run_id": run_id} for c in run.curves])
-            if run.evaluations:
-                session.execute(
-                    insert(Evaluation), [e | {"run_id": run_id} for e in run.evaluations]
-                )
-            if run.attempts:
-                session.execute(insert(Attempt), [a | {"run_id": run_id} for a in run.attempts])
+                delete_run(session, existing["id"])
+            run_id = insert_run(session, run.columns)
+            insert_run_rows(session, run_id, run.curves, run.evaluations, run.attempts)
             for artifact, _, destination in run.trajectories:
-                row = artifact | {
-                    "run_id": run_id,
-                    "path": _relative(destination, artifact_root),
-                }
-                session.execute(insert(Artifact), [row])
-            experiment_ids = session.scalars(
-                select(Experiment.id).where(Experiment.name.in_(run.experiments))
-            ).all()
-            if experiment_ids:
-                session.execute(
-                    insert(ExperimentRun),
-                    [{"experiment_id": e, "run_id": run_id} for e in experiment_ids],
+                insert_artifact(
+                    session, run_id, artifact | {"path": _relative(destination, artifact_root)}
                 )
+            add_to_experiments(session, run_id, run.experiments)
             report.merged.append(run.config_hash)
-
