@@ -143,3 +143,57 @@ def test_an_upward_import_is_reported():
 def test_a_module_outside_the_table_is_refused():
     with pytest.raises(KeyError, match="tasrp.somewhere is in no layer"):
         layer_of("tasrp.somewhere", {"tasrp.env": 1})
+
+
+SQL_BUILDERS = {"select", "insert", "update", "delete"}
+
+
+def sql_modules(text: str) -> tuple[str, ...]:
+    """The modules named in the second column of the "Where the SQL lives" table."""
+    section = text.split("## Where the SQL lives", 1)[1].split("\n## ", 1)[0]
+    rows = re.finditer(r"^\|[^|`]*\|([^|]*)\|", section, re.MULTILINE)
+    return tuple(name for row in rows for name in re.findall(r"`([\w.]+)`", row.group(1)))
+
+
+def sql_builders(tree: ast.AST) -> set[str]:
+    """The SQLAlchemy statement builders `tree` uses: imported by name from sqlalchemy (or
+    one of its modules), or reached as an attribute of an imported sqlalchemy module."""
+    found: set[str] = set()
+    aliases: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "sqlalchemy":
+            found.update(alias.name for alias in node.names if alias.name in SQL_BUILDERS)
+        elif isinstance(node, ast.Import):
+            aliases.update(
+                alias.asname or alias.name.split(".")[0]
+                for alias in node.names if alias.name.split(".")[0] == "sqlalchemy"
+            )
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Attribute) and node.attr in SQL_BUILDERS
+                and isinstance(node.value, ast.Name) and node.value.id in aliases):
+            found.add(node.attr)
+    return found
+
+
+def sql_outside(allowed: tuple[str, ...]) -> list[str]:
+    problems = []
+    for module, path in package_modules().items():
+        used = sql_builders(ast.parse(path.read_text(), str(path)))
+        if used and not within(module, allowed):
+            problems.append(f"{module} builds SQL ({', '.join(sorted(used))})")
+    return problems
+
+
+def test_sql_is_built_only_in_the_query_modules():
+    allowed = sql_modules(ARCHITECTURE.read_text())
+    assert {"tasrp.platform.queue", "tasrp.store.merge_queries"} <= set(allowed)
+    assert sql_outside(allowed) == []
+
+
+def test_sql_outside_the_query_modules_is_reported():
+    # Without the queue in the table its claims and requeues are flagged, and so is a
+    # statement reached through the module (`sa.update`) rather than imported by name.
+    allowed = tuple(m for m in sql_modules(ARCHITECTURE.read_text()) if m != "tasrp.platform.queue")
+    assert any(p.startswith("tasrp.platform.queue builds SQL") for p in sql_outside(allowed))
+    tree = ast.parse("import sqlalchemy as sa\n\ndef f(t):\n    return sa.update(t)\n")
+    assert sql_builders(tree) == {"update"}
