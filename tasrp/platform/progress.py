@@ -23,7 +23,7 @@ from typing import Any
 
 from tasrp.store.database import Database
 from tasrp.store.schema import RUN_STATUSES
-from tasrp.store.status_queries import status_rows
+from tasrp.store.status_queries import RUN_PROGRESS_COLUMNS, status_rows
 
 
 @dataclass(frozen=True)
@@ -148,31 +148,19 @@ def read_status(db: Database, experiment: str | None = None) -> StatusSnapshot:
     experiments = {name: {status: 0 for status in RUN_STATUSES} for name in names}
     for name, status, count in per_experiment:
         experiments[name][status] = count
-    runs = tuple(
-        RunProgress(
-            id=row["id"],
-            algorithm=row["algorithm"],
-            scenario=row["scenario"],
-            noise=row["noise"],
-            seed=row["seed"],
-            status=row["status"],
-            attempts=row["attempts"],
-            max_attempts=row["max_attempts"],
-            worker_id=row["worker_id"],
-            env_steps_done=row["env_steps_done"],
-            total_env_steps=row["total_env_steps"],
-            steps_per_second=row["steps_per_second"],
-            lease_left_s=row["lease_left_s"] if row["status"] == "running" else None,
-            wall_time_s=row["wall_time_s"],
-            error=row["error"],
-            trained_env_steps=trained_env_steps(row["config_json"], row["total_env_steps"]),
-            attempt_env_steps_start=(
-                row["attempt_env_steps_start"] if row["status"] == "running" else None
-            ),
-        )
-        for row in rows
-    )
+    runs = tuple(_run_progress(row) for row in rows)
     return StatusSnapshot(experiments=experiments, runs=runs)
+
+
+def _run_progress(row: dict[str, Any]) -> RunProgress:
+    """A status row as RunProgress; lease and open attempt count only while it runs."""
+    running = row["status"] == "running"
+    return RunProgress(
+        **{column: row[column] for column in RUN_PROGRESS_COLUMNS if column != "config_json"},
+        lease_left_s=row["lease_left_s"] if running else None,
+        trained_env_steps=trained_env_steps(row["config_json"], row["total_env_steps"]),
+        attempt_env_steps_start=row["attempt_env_steps_start"] if running else None,
+    )
 
 
 def trained_env_steps(config_json: str, total_env_steps: int) -> int:
