@@ -16,7 +16,13 @@ from planted_episodes import planted_episodes
 from tasrp.algos import build_algorithm, observation_geometry
 from tasrp.algos.base import Batch
 from tasrp.algos.distributions import log_prob, sample
-from tasrp.algos.tasrp import TasrpActor, fused_mean, tasrp_actor_loss
+from tasrp.algos.tasrp import (
+    TasrpActor,
+    fused_mean,
+    tasrp_actor_loss,
+    tasrp_metric_names,
+    tasrp_switches,
+)
 from tasrp.config import make_run_config
 from tasrp.env import layout_index as idx
 from tasrp.env.params import EnvParams
@@ -300,12 +306,17 @@ def loss_of(name, params, batch, lagrange=0.7):
     return tasrp_actor_loss(
         algorithm.policy,
         config.tasrp,
+        tasrp_switches(config.tasrp),
         config.train,
         config.env,
         params,
         flat,
         jnp.asarray(lagrange),
     )
+
+
+def actor_grads(name, params, batch, lagrange=0.7):
+    return jax.grad(lambda p: loss_of(name, p, batch, lagrange)[0])(params)
 
 
 def init_all(name, seed=4):
@@ -321,18 +332,29 @@ def tree_equal(a, b):
     )
 
 
-def test_every_ablation_keeps_the_blocking_reward_and_shared_parameters():
+def all_zero(tree) -> bool:
+    return all(not np.asarray(x).any() for x in jax.tree_util.tree_leaves(tree))
+
+
+def reported(name) -> set[str]:
+    return set(build_algorithm(small_config(name)).reported_metrics)
+
+
+def test_every_ablation_is_the_full_program_with_its_own_metric_names():
+    """One program for the family (docs/training.md "Run batches"): every ablation has every
+    head and both critics, initialised as TASRP's, computes TASRP's metrics and reports its
+    own (tasrp_metric_names), and keeps the blocking reward."""
     full = init_all("tasrp")
+    assert set(full.critic_params) == {"reward", "cost"}
     for name in ABLATIONS:
         algorithm = build_algorithm(small_config(name))
-        assert algorithm.reward_bonus is not None
+        assert algorithm.reward_bonus is not None and algorithm.uses_cost
+        assert algorithm.metric_names == build_algorithm(small_config("tasrp")).metric_names
+        assert reported(name) == set(tasrp_metric_names(small_config(name).tasrp))
         learner = init_all(name)
-        assert tree_equal(learner.critic_params["reward"], full.critic_params["reward"])
-        shared = {"encoder", "tracking", "log_std"}
-        for module in shared:
-            assert tree_equal(
-                learner.actor_params["params"][module], full.actor_params["params"][module]
-            )
+        assert tree_equal(learner.actor_params, full.actor_params)
+        assert tree_equal(learner.critic_params, full.critic_params)
+    assert reported("tasrp") == set(build_algorithm(small_config("tasrp")).metric_names)
     obs = scenes_batch()
     bonuses = {
         name: np.asarray(build_algorithm(small_config(name)).reward_bonus(obs, obs[::-1]))
@@ -343,8 +365,6 @@ def test_every_ablation_keeps_the_blocking_reward_and_shared_parameters():
 
 
 def test_no_teacher_removes_exactly_the_auxiliary_loss():
-    full_learner = init_all("tasrp")
-    assert tree_equal(init_all("tasrp-no-teacher").actor_params, full_learner.actor_params)
     params = loud_params(build_algorithm(small_config("tasrp")))
     batch = synthetic_batch(build_algorithm(small_config("tasrp")), params, jax.random.PRNGKey(5))
     full_loss, full_metrics = loss_of("tasrp", params, batch)
@@ -354,60 +374,75 @@ def test_no_teacher_removes_exactly_the_auxiliary_loss():
     aux = 0.30 * np.mean(np.sum((np.asarray(residual) - teacher(batch.obs)) ** 2, axis=-1))
     assert float(full_metrics["aux_loss"]) == pytest.approx(aux, rel=1e-5)
     assert float(full_loss - loss) == pytest.approx(aux, rel=1e-4)
-    assert "aux_loss" not in metrics and "cost_surrogate" in metrics
+    assert {"aux_loss", "teacher_norm"} & reported("tasrp-no-teacher") == set()
+    assert "cost_surrogate" in reported("tasrp-no-teacher")
 
 
 def test_no_gate_sets_the_risk_to_one_and_nothing_else():
     params = loud_params(build_algorithm(small_config("tasrp")))
-    assert tree_equal(init_all("tasrp-no-gate").actor_params, init_all("tasrp").actor_params)
     obs = scenes_batch()
     out = build_algorithm(small_config("tasrp-no-gate")).policy(params, obs, obs)
     heads = TasrpActor((16, 16), -0.7, DELTA_MAX, -20.0, -0.1).apply(params, obs)
     expected, alpha = fused_mean(heads.tracking, heads.residual, heads.gate, 1.0, 1.0)
     np.testing.assert_array_equal(np.asarray(out.mean), np.asarray(expected))
     np.testing.assert_array_equal(np.asarray(out.extras["alpha"]), np.asarray(heads.gate))
-    batch = synthetic_batch(build_algorithm(small_config("tasrp")), params, jax.random.PRNGKey(6))
-    _, metrics = loss_of("tasrp-no-gate", params, batch)
-    assert {"aux_loss", "cost_surrogate", "mean_gate"} <= set(metrics)
-    assert "mean_risk" not in metrics
+    assert {"aux_loss", "cost_surrogate", "mean_gate"} <= reported("tasrp-no-gate")
+    assert "mean_risk" not in reported("tasrp-no-gate")
 
 
-def test_no_residual_is_a_single_full_action_head():
-    learner = init_all("tasrp-no-residual")
-    assert set(learner.actor_params["params"]) == {"encoder", "tracking", "log_std"}
+def test_no_residual_means_the_tracking_head_and_no_gradient_to_the_residual_heads():
     algorithm = build_algorithm(small_config("tasrp-no-residual"))
     params = loud_params(algorithm)
     obs = scenes_batch()
     out = algorithm.policy(params, obs, obs)
-    actor = TasrpActor((16, 16), -0.7, DELTA_MAX, -20.0, -0.1, use_residual=False)
-    tracking = actor.apply(params, obs).tracking
+    tracking = TasrpActor((16, 16), -0.7, DELTA_MAX, -20.0, -0.1).apply(params, obs).tracking
     np.testing.assert_array_equal(np.asarray(out.mean), np.asarray(tracking))
+    full = build_algorithm(small_config("tasrp")).policy(params, obs, obs)
+    assert np.abs(np.asarray(full.mean) - np.asarray(tracking)).max() > 1e-3
     batch = synthetic_batch(algorithm, params, jax.random.PRNGKey(7))
-    _, metrics = loss_of("tasrp-no-residual", params, batch)
-    assert "aux_loss" not in metrics and "mean_gate" not in metrics
-    assert "cost_surrogate" in metrics and algorithm.uses_cost
+    grads = actor_grads("tasrp-no-residual", params, batch)["params"]
+    assert all_zero(grads["safety"]) and all_zero(grads["gate"])
+    assert not all_zero(grads["tracking"]) and not all_zero(grads["encoder"])
+    full_grads = actor_grads("tasrp", params, batch)["params"]
+    assert not all_zero(full_grads["safety"]) and not all_zero(full_grads["gate"])
+    assert {"aux_loss", "mean_gate", "mean_alpha"} & reported("tasrp-no-residual") == set()
+    assert "cost_surrogate" in reported("tasrp-no-residual")
 
 
 @pytest.mark.parametrize("name", ["tasrp-no-cost", "tasrp-no-gate-no-cost"])
-def test_no_cost_removes_the_cost_critic_and_lambda_term(name):
+def test_no_cost_removes_the_lambda_term_and_the_cost_critic_loss(name):
     learner = init_all(name)
-    assert set(learner.critic_params) == {"reward"}
     assert float(learner.lagrange) == 0.0
     params = loud_params(build_algorithm(small_config("tasrp")))
     batch = synthetic_batch(build_algorithm(small_config("tasrp")), params, jax.random.PRNGKey(8))
     partner = "tasrp" if name == "tasrp-no-cost" else "tasrp-no-gate"
     with_cost, with_metrics = loss_of(partner, params, batch, lagrange=0.7)
-    without, metrics = loss_of(name, params, batch, lagrange=0.7)
-    assert "cost_surrogate" not in metrics and "aux_loss" in metrics
+    without, _ = loss_of(name, params, batch, lagrange=0.7)
     difference = 0.7 * float(with_metrics["cost_surrogate"])
     assert abs(difference) > 1e-4
     assert float(with_cost - without) == pytest.approx(difference, rel=1e-4)
-    # The update never moves lambda_c.
+    # The cost advantages (the cost critic's output) do not move the actor.
+    shifted = batch._replace(cost_advantage=batch.cost_advantage * -3.0 + 1.0)
+    assert tree_equal(actor_grads(name, params, batch), actor_grads(name, params, shifted))
+    assert not tree_equal(
+        actor_grads(partner, params, batch), actor_grads(partner, params, shifted)
+    )
+    assert {"cost_surrogate", "cost_value_loss", "mean_cost_return"} & reported(name) == set()
+    # The update never moves lambda_c (costly episodes would raise it) nor the cost critic.
     algorithm, update = update_algorithm(name)
     learner = algorithm.init(jax.random.PRNGKey(1), idx.OBS_SIZE, idx.GLOBAL_STATE_SIZE + 2)
-    batch = synthetic_batch(algorithm, learner.actor_params, jax.random.PRNGKey(2))
+    batch = synthetic_batch(
+        algorithm, learner.actor_params, jax.random.PRNGKey(2), episode_costs=(3.0, 2.0)
+    )
+    batch = batch._replace(cost_target=jnp.ones_like(batch.cost_target))
     new, _ = update(learner, batch, jax.random.PRNGKey(3))
-    assert float(new.lagrange) == 0.0 and not algorithm.uses_cost
+    assert float(new.lagrange) == 0.0
+    assert tree_equal(new.critic_params["cost"], learner.critic_params["cost"])
+    assert not tree_equal(new.critic_params["reward"], learner.critic_params["reward"])
+    _, full_update = update_algorithm("tasrp")
+    moved, _ = full_update(learner, batch, jax.random.PRNGKey(3))
+    assert float(moved.lagrange) > 0.0
+    assert not tree_equal(moved.critic_params["cost"], learner.critic_params["cost"])
 
 
 def test_no_gate_no_cost_combines_both_and_keeps_teacher_and_residual():

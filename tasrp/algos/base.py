@@ -106,7 +106,9 @@ class Algorithm:
 
     values(critic_params, critic_input [..., A, C]) -> {"reward": [..., A], "cost": ...}
     gives the critics' outputs in normalised value units; uses_cost says whether a cost
-    critic exists (and cost advantages / targets are computed).
+    critic exists (and cost advantages / targets are computed). metric_names are the keys
+    `update` returns; reported_metric_names, those the run reports (default: all of them; a
+    TASRP ablation computes the family's metrics and reports its own).
     """
 
     name: str
@@ -117,3 +119,11 @@ class Algorithm:
     update: UpdateFn
     metric_names: tuple[str, ...]
     reward_bonus: RewardBonusFn | None = None
+    reported_metric_names: tuple[str, ...] | None = None
+
+    @property
+    def reported_metrics(self) -> tuple[str, ...]:
+        """The metric keys the run reports (curves, chunk metrics)."""
+        if self.reported_metric_names is None:
+            return self.metric_names
+        return self.reported_metric_names

@@ -24,10 +24,15 @@ CRITIC_NAMES = ("reward", "cost")
 
 @dataclass(frozen=True)
 class Critics:
-    """The critic set of one algorithm: "reward", plus "cost" when uses_cost."""
+    """The critic set of one algorithm: "reward", plus "cost" when uses_cost.
+
+    cost_loss_on: a 0/1 switch (may be traced) on the cost critic's term of Eq. 35; off, the
+    cost critic gets no gradient and never moves (TASRP's use_cost 0 in a run batch).
+    """
 
     hidden_sizes: Sequence[int]
     uses_cost: bool
+    cost_loss_on: Any = 1.0
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -59,7 +64,10 @@ class Critics:
         """
         predictions = self.values(params, critic_input)
         errors = {name: value_loss(predictions[name], targets[name]) for name in self.names}
-        return coef * sum(errors.values()), errors
+        counted = dict(errors)
+        if self.uses_cost:
+            counted["cost"] = jnp.where(jnp.asarray(self.cost_loss_on) > 0, errors["cost"], 0.0)
+        return coef * sum(counted.values()), errors
 
 
 def make_optimizer(train: TrainConfig) -> optax.GradientTransformation:

@@ -14,7 +14,7 @@ from tasrp.algos.happo import build_happo
 from tasrp.algos.hatrpo import build_hatrpo
 from tasrp.algos.macpo import build_macpo
 from tasrp.algos.mappo import build_mappo
-from tasrp.algos.tasrp import build_tasrp
+from tasrp.algos.tasrp import TasrpSwitches, build_tasrp
 from tasrp.config import ABLATION_FLAGS, RunConfig
 
 Builder = Callable[[RunConfig], Algorithm]
@@ -28,8 +28,14 @@ ALGORITHMS: dict[str, Builder] = {
 }
 
 
-def build_algorithm(config: RunConfig) -> Algorithm:
-    """The Algorithm for config.algorithm; KeyError naming the registered ones if missing."""
+def build_algorithm(config: RunConfig, switches: TasrpSwitches | None = None) -> Algorithm:
+    """The Algorithm for config.algorithm; KeyError naming the registered ones if missing.
+
+    `switches`: for the TASRP family, the ablation switches as (traced) 0/1 values of a run
+    batch's member (default: config.tasrp's flags); the other algorithms have none.
+    """
+    if config.algorithm in ABLATION_FLAGS and switches is not None:
+        return build_tasrp(config, switches)
     try:
         builder = ALGORITHMS[config.algorithm]
     except KeyError:

@@ -1,12 +1,17 @@
 """TASRP (sections 4.2-4.5): safety-residual actor with risk-adaptive fusion, blocking-obstacle
 teacher, reward and cost critics, Lagrangian objective, blocking-improvement reward.
 
-The ablations of Table 10 are the flags of `TasrpConfig` (SPEC §4):
+The ablations of Table 10 are the flags of `TasrpConfig` (SPEC §4). They reach the program as
+`TasrpSwitches`, 0/1 values that may be traced, so `tasrp` and its five ablations are one
+program (docs/training.md "Run batches"): the network always has every head, the cost critic
+always exists, and a switched-off term is selected away (`jnp.where`) and contributes nothing:
 
-* use_residual  False: one head outputs the full action mean (no residual, gate or teacher);
-* use_explicit_risk  False: alpha = alpha_max * gate (Eq. 24 with r = 1);
-* use_teacher  False: no L_aux (Eq. 29);
-* use_cost  False: no cost critic, no lambda_c term, lambda_c stays 0.
+* use_residual  0: the action mean is the tracking head's mu_trk (no residual, gate or
+  teacher); the safety and gate heads exist but get no gradient;
+* use_explicit_risk  0: alpha = alpha_max * gate (Eq. 24 with r = 1);
+* use_teacher  0: no L_aux (Eq. 29);
+* use_cost  0: no lambda_c term, no cost-critic loss (its parameters never move), lambda_c
+  stays 0.
 
 Every variant keeps the blocking-improvement reward of Eq. 38. Eq. 37's cost is EpCost, the
 mean team cost of the episodes that finished in the iteration's rollout (`lagrange.py`); the
@@ -44,8 +49,7 @@ class TasrpHeads(NamedTuple):
 
     tracking [..., 4] mu_trk; residual [..., 2] delta_raw = tanh(f_safe) * delta_max (Eq. 19);
     gate [...] alpha_bar = sigmoid(f_alpha) (section 4.3); log_std [4] (clamped to
-    [min_log_std, max_log_std], `networks.LogStd`). Without the residual
-    branch, residual and gate are zeros and no parameters exist for them.
+    [min_log_std, max_log_std], `networks.LogStd`).
     """
 
     tracking: Array
@@ -55,14 +59,14 @@ class TasrpHeads(NamedTuple):
 
 
 class TasrpActor(nn.Module):
-    """Shared encoder phi with tracking, safety-residual and gate heads (section 4.2)."""
+    """Shared encoder phi with tracking, safety-residual and gate heads (section 4.2); every
+    variant has all of them (use_residual selects whether the mean uses them)."""
 
     hidden_sizes: Sequence[int]
     init_log_std: float
     residual_max: float
     min_log_std: float
     max_log_std: float
-    use_residual: bool = True
 
     @nn.compact
     def __call__(self, obs: Array) -> TasrpHeads:
@@ -71,9 +75,6 @@ class TasrpActor(nn.Module):
         log_std = LogStd(
             ACTION_SIZE, self.init_log_std, self.min_log_std, self.max_log_std, name="log_std"
         )()
-        if not self.use_residual:
-            zeros = jnp.zeros_like(tracking[..., 0])
-            return TasrpHeads(tracking, jnp.stack([zeros, zeros], -1), zeros, log_std)
         safety = dense(RESIDUAL_SIZE, POLICY_GAIN, name="safety")(features)
         gate_logit = dense(1, POLICY_GAIN, name="gate")(features)[..., 0]
         residual = jnp.tanh(safety) * self.residual_max
@@ -96,8 +97,31 @@ def auxiliary_loss(residual: Array, teacher: Array, weight: float) -> Array:
     return weight * jnp.mean(jnp.sum(jnp.square(residual - teacher), axis=-1))
 
 
+class TasrpSwitches(NamedTuple):
+    """The ablation switches of one run (SPEC §4) as 0/1 values: Python floats or traced
+    float32 scalars (a batch's members; `[M]` under the batch vmap)."""
+
+    use_teacher: Any
+    use_explicit_risk: Any
+    use_residual: Any
+    use_cost: Any
+
+
+def tasrp_switches(cfg: TasrpConfig) -> TasrpSwitches:
+    """cfg's flags as float32 0/1 scalars (the traced form a batch stacks)."""
+    return TasrpSwitches(
+        *(jnp.asarray(float(getattr(cfg, name)), jnp.float32) for name in TasrpSwitches._fields)
+    )
+
+
+def _on(switch: Any) -> Any:
+    """A switch as the condition of `jnp.where`."""
+    return jnp.asarray(switch) > 0
+
+
 def tasrp_metric_names(cfg: TasrpConfig) -> tuple[str, ...]:
-    """The update's metric keys for one flag set."""
+    """The metric keys a run with these flags reports (the update computes those of every
+    flag set: `tasrp_metric_names(TasrpConfig())`)."""
     names = ["actor_loss", "reward_surrogate", "entropy", "kl", "clip_fraction", "value_loss"]
     if cfg.use_cost:
         names += ["cost_surrogate", "cost_value_loss", "mean_cost_return"]
@@ -114,6 +138,7 @@ def tasrp_policy(
     actor: TasrpActor,
     cfg: TasrpConfig,
     env: EnvParams,
+    switches: TasrpSwitches,
     actor_params: Any,
     obs_norm: Array,
     obs_raw: Array,
@@ -121,18 +146,18 @@ def tasrp_policy(
     """The fused Gaussian of Eqs. 18-25 for `[..., A, O]` observations.
 
     Risk (Eq. 23) comes from the raw observation; without explicit risk r = 1; without the
-    residual branch the mean is mu_trk. extras (with the residual branch): residual
-    [..., A, 2], gate, risk, alpha [..., A].
+    residual branch the mean is mu_trk. extras: residual [..., A, 2], gate, risk, alpha
+    [..., A] (computed for every variant).
     """
     heads = actor.apply(actor_params, obs_norm)
     log_std = jnp.broadcast_to(heads.log_std, heads.tracking.shape)
-    if not cfg.use_residual:
-        return PolicyOutput(heads.tracking, log_std, {})
-    if cfg.use_explicit_risk:
-        risk = obs_geo.explicit_risk(obs_raw, env, cfg)
-    else:
-        risk = jnp.ones_like(heads.gate)
-    mean, alpha = fused_mean(heads.tracking, heads.residual, heads.gate, risk, cfg.alpha_max)
+    risk = jnp.where(
+        _on(switches.use_explicit_risk),
+        obs_geo.explicit_risk(obs_raw, env, cfg),
+        jnp.ones_like(heads.gate),
+    )
+    fused, alpha = fused_mean(heads.tracking, heads.residual, heads.gate, risk, cfg.alpha_max)
+    mean = jnp.where(_on(switches.use_residual), fused, heads.tracking)
     extras = {"residual": heads.residual, "gate": heads.gate, "risk": risk, "alpha": alpha}
     return PolicyOutput(mean, log_std, extras)
 
@@ -140,6 +165,7 @@ def tasrp_policy(
 def tasrp_actor_loss(
     policy: PolicyFn,
     cfg: TasrpConfig,
+    switches: TasrpSwitches,
     train: TrainConfig,
     env: EnvParams,
     actor_params: Any,
@@ -148,64 +174,66 @@ def tasrp_actor_loss(
 ) -> tuple[Array, dict[str, Array]]:
     """L = L_ppo^r + lambda_c L_ppo^c + L_aux - L_ent (Eq. 36) on a minibatch `[N, A, ...]`.
 
-    The cost term exists with use_cost, L_aux with use_teacher (the teacher of Eqs. 26-28 is
-    computed from the raw observations); returns (loss, metrics).
+    The cost term counts with use_cost, L_aux with use_teacher (the teacher of Eqs. 26-28 is
+    computed from the raw observations); returns (loss, metrics), the metrics of every flag
+    set (a run reports those of `tasrp_metric_names`).
     """
     output = policy(actor_params, minibatch.obs_norm, minibatch.obs)
     terms = surrogate_terms(output, minibatch, train.clip_eps)
-    loss = terms.reward_loss - entropy_bonus(terms.entropy, train.entropy_coef)
+    teacher = obs_geo.teacher_residual(minibatch.obs, env, cfg)
+    aux = auxiliary_loss(output.extras["residual"], teacher, cfg.aux_weight)
+    loss = (
+        terms.reward_loss
+        - entropy_bonus(terms.entropy, train.entropy_coef)
+        + jnp.where(_on(switches.use_cost), lagrange * terms.cost_loss, 0.0)
+        + jnp.where(_on(switches.use_teacher), aux, 0.0)
+    )
     metrics = {
+        "actor_loss": loss,
         "reward_surrogate": terms.reward_loss,
         "entropy": terms.entropy,
         "kl": terms.kl,
         "clip_fraction": terms.clip_fraction,
+        "cost_surrogate": terms.cost_loss,
+        "aux_loss": aux,
+        "teacher_norm": jnp.mean(jnp.linalg.norm(teacher, axis=-1)),
+        "mean_gate": jnp.mean(output.extras["gate"]),
+        "mean_alpha": jnp.mean(output.extras["alpha"]),
+        "residual_norm": jnp.mean(jnp.linalg.norm(output.extras["residual"], axis=-1)),
+        "mean_risk": jnp.mean(output.extras["risk"]),
     }
-    if cfg.use_cost:
-        loss = loss + lagrange * terms.cost_loss
-        metrics["cost_surrogate"] = terms.cost_loss
-    if cfg.use_teacher:
-        teacher = obs_geo.teacher_residual(minibatch.obs, env, cfg)
-        aux = auxiliary_loss(output.extras["residual"], teacher, cfg.aux_weight)
-        loss = loss + aux
-        metrics["aux_loss"] = aux
-        metrics["teacher_norm"] = jnp.mean(jnp.linalg.norm(teacher, axis=-1))
-    if cfg.use_residual:
-        metrics["mean_gate"] = jnp.mean(output.extras["gate"])
-        metrics["mean_alpha"] = jnp.mean(output.extras["alpha"])
-        metrics["residual_norm"] = jnp.mean(jnp.linalg.norm(output.extras["residual"], axis=-1))
-        if cfg.use_explicit_risk:
-            metrics["mean_risk"] = jnp.mean(output.extras["risk"])
-    metrics["actor_loss"] = loss
     return loss, metrics
 
 
-def build_tasrp(config: RunConfig) -> Algorithm:
-    """TASRP or one of its ablations, as selected by config.tasrp's flags."""
+def build_tasrp(config: RunConfig, switches: TasrpSwitches | None = None) -> Algorithm:
+    """TASRP or one of its ablations: the one program of the family, its switches `switches`
+    (traced, a batch member's) or, by default, config.tasrp's flags."""
     train, cfg, env = config.train, config.tasrp, config.env
+    if switches is None:
+        switches = tasrp_switches(cfg)
     actor = TasrpActor(
         tuple(train.hidden_sizes),
         train.init_log_std,
         cfg.residual_max,
         train.min_log_std,
         train.max_log_std,
-        cfg.use_residual,
     )
-    critics = Critics(tuple(train.hidden_sizes), uses_cost=cfg.use_cost)
+    critics = Critics(tuple(train.hidden_sizes), uses_cost=True, cost_loss_on=switches.use_cost)
     actor_tx, critic_tx = make_optimizer(train), make_optimizer(train)
-    policy = partial(tasrp_policy, actor, cfg, env)
-    actor_loss = partial(tasrp_actor_loss, policy, cfg, train, env)
+    policy = partial(tasrp_policy, actor, cfg, env, switches)
+    actor_loss = partial(tasrp_actor_loss, policy, cfg, switches, train, env)
+    cost_on = _on(switches.use_cost)
 
     def init(key: Array, obs_size: int, critic_input_size: int) -> LearnerState:
         actor_key, critic_key = jax.random.split(key)
         actor_params = actor.init(actor_key, jnp.zeros((1, obs_size), jnp.float32))
         critic_params = critics.init(critic_key, critic_input_size)
-        start = cfg.lagrange_init if cfg.use_cost else 0.0
         return LearnerState(
             actor_params=actor_params,
             critic_params=critic_params,
             actor_opt_state=actor_tx.init(actor_params),
             critic_opt_state=critic_tx.init(critic_params),
-            lagrange=jnp.asarray(start, jnp.float32),
+            lagrange=jnp.where(cost_on, jnp.float32(cfg.lagrange_init), jnp.float32(0.0)),
         )
 
     def update(learner: LearnerState, batch: Batch, key: Array):
@@ -219,30 +247,29 @@ def build_tasrp(config: RunConfig) -> Algorithm:
             actor_tx=actor_tx,
             critic_tx=critic_tx,
         )
-        if cfg.use_cost:
-            episode_cost, episodes = finished_episode_cost(batch)
-            lagrange = lagrange_update(
-                learner.lagrange,
-                episode_cost,
-                episodes,
-                cfg.cost_budget,
-                cfg.lagrange_lr,
-                cfg.lagrange_max,
-            )
-            learner = learner.replace(lagrange=lagrange)
-            metrics = {**metrics, "mean_cost_return": jnp.mean(batch.cost_return)}
-        return learner, metrics
+        episode_cost, episodes = finished_episode_cost(batch)
+        lagrange = lagrange_update(
+            learner.lagrange,
+            episode_cost,
+            episodes,
+            cfg.cost_budget,
+            cfg.lagrange_lr,
+            cfg.lagrange_max,
+        )
+        learner = learner.replace(lagrange=jnp.where(cost_on, lagrange, learner.lagrange))
+        return learner, {**metrics, "mean_cost_return": jnp.mean(batch.cost_return)}
 
     def reward_bonus(obs: Array, next_obs: Array) -> Array:
         return obs_geo.blocking_reward(obs, next_obs, env, cfg)
 
     return Algorithm(
         name=config.algorithm,
-        uses_cost=cfg.use_cost,
+        uses_cost=True,
         init=init,
         policy=policy,
         values=critics.values,
         update=update,
-        metric_names=tasrp_metric_names(cfg),
+        metric_names=tasrp_metric_names(TasrpConfig()),
+        reported_metric_names=tasrp_metric_names(cfg),
         reward_bonus=reward_bonus,
     )
