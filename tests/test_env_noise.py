@@ -1,5 +1,6 @@
 """Observation noise (section 5.1.4, SPEC §3): measured per-channel-group standard deviations
-against the SPEC values, untouched static channels, and the clean / noisy mode switch."""
+against the SPEC values, untouched static channels, the clean / noisy mode switch, and the
+noise stds as a traced value of the env state (docs/training.md "Run batches")."""
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ from tasrp.env.observation import (
     PhysicalState,
     add_noise,
     encode_observation,
+    observation_noise_std,
     observation_parts,
 )
 
@@ -144,6 +146,30 @@ def test_env_mode_switch():
         )
     )
     clean, from_clean, from_noisy = (np.asarray(x) for x in both(keys))
-    np.testing.assert_array_equal(from_clean, np.broadcast_to(clean, from_clean.shape))
+    # Clean mode adds a noise of std 0: equal up to the compiler's rounding (1 ulp: the direct
+    # encoding of this constant state is folded at compile time).
+    np.testing.assert_allclose(
+        from_clean, np.broadcast_to(clean, from_clean.shape), rtol=1e-6, atol=1e-8
+    )
     dp = (from_noisy - clean[None])[:, :, ix.TARGET_POS] * P.obs_position_scale
     np.testing.assert_allclose(dp.std(), 0.05, rtol=0.05)
+
+
+def test_the_noise_stds_are_a_traced_value_of_the_env_state():
+    """A clean env given the noisy stds draws the noisy env's noise (same keys, same values up
+    to 1 ulp of rounding: there the stds are compile-time constants), through reset and step,
+    and given zeros it is the clean env: one compiled env serves clean and noisy runs."""
+    np.testing.assert_array_equal(observation_noise_std(CLEAN.params), np.zeros(4))
+    noisy_std = observation_noise_std(P)
+    np.testing.assert_allclose(noisy_std, [0.05, 0.03, 0.02, 0.03], rtol=1e-6)
+    key, action = jax.random.PRNGKey(4), jnp.full((2, 4), 0.1)
+
+    def reset_and_step(env, std=None) -> list[np.ndarray]:
+        state = env.reset(key, noise_std=std)
+        return [state.obs, env.step(state, action).obs]
+
+    traced = jax.jit(lambda std: reset_and_step(CLEAN, std))
+    for std, env in ((noisy_std, NOISY), (jnp.zeros(4), CLEAN)):
+        for got, want in zip(traced(std), jax.jit(lambda e=env: reset_and_step(e))(), strict=True):
+            np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-6, atol=1e-8)
+    assert not np.array_equal(traced(noisy_std)[0], traced(jnp.zeros(4))[0])

@@ -32,8 +32,10 @@ class BatchedPursuitEnv:
         self.num_envs = num_envs
         self.reset_slots = reset_slots or max(4, min(num_envs, num_envs // 32))
 
-    def reset(self, key: Array) -> State:
-        return jax.vmap(self.env.reset)(jax.random.split(key, self.num_envs))
+    def reset(self, key: Array, noise_std: Array | None = None) -> State:
+        """`num_envs` fresh episodes; `noise_std` [4] as in `PursuitEnv.reset`."""
+        keys = jax.random.split(key, self.num_envs)
+        return jax.vmap(lambda k: self.env.reset(k, noise_std=noise_std))(keys)
 
     def step(self, state: State, action: Array, max_rounds: int | None = None) -> State:
         """One step of every env; `max_rounds` caps the reset rounds (the benchmark's
@@ -59,7 +61,10 @@ class BatchedPursuitEnv:
         can time it alone.
         """
         (idx,) = jnp.nonzero(mask, size=self.reset_slots, fill_value=self.num_envs)
-        payload = jax.vmap(self.env.reset_payload)(reset_keys[jnp.minimum(idx, self.num_envs - 1)])
+        source = jnp.minimum(idx, self.num_envs - 1)
+        payload = jax.vmap(self.env.reset_payload)(
+            reset_keys[source], stepped.info["noise_std"][source]
+        )
         valid = idx < self.num_envs
         # Scatter the fresh episodes to their envs; the fill index points past the end and
         # is dropped.

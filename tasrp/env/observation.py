@@ -74,23 +74,45 @@ def observation_parts(state: PhysicalState, params: EnvParams) -> ObservationPar
     )
 
 
-def add_noise(key: Array, parts: ObservationParts, params: EnvParams) -> ObservationParts:
+def observation_noise_std(params: EnvParams) -> Array:
+    """The noise stds [4] (position m, velocity m/s, angular velocity rad/s, normalised
+    boundary features) of params' noise mode: zeros when clean (section 5.1.4, SPEC §3).
+
+    A traced value of the env state (`info["noise_std"]`), so clean and noisy runs of one
+    config train as one program (docs/training.md "Run batches")."""
+    stds = (
+        params.noise_position_std,
+        params.noise_velocity_std,
+        params.noise_angvel_std,
+        params.noise_boundary_std,
+    )
+    scale = 1.0 if params.noise == "noisy" else 0.0
+    return jnp.asarray(stds, jnp.float32) * scale
+
+
+def add_noise(
+    key: Array, parts: ObservationParts, params: EnvParams, std: Array | None = None
+) -> ObservationParts:
     """Zero-mean Gaussian noise in physical units (section 5.1.4, SPEC §3).
 
-    Relative positions 0.05 m, linear and relative velocities 0.03 m/s, angular velocity
+    `std` [4] as `observation_noise_std` (default: params' noise stds, whatever the mode):
+    relative positions 0.05 m, linear and relative velocities 0.03 m/s, angular velocity
     0.02 rad/s, boundary features 0.03 on their normalised value. Never on obstacle
-    radius, height or flags, nor on inactive (zero-masked) obstacle slots.
+    radius, height or flags, nor on inactive (zero-masked) obstacle slots. A zero std adds
+    exactly nothing.
     """
+    if std is None:
+        std = observation_noise_std(params.replace(noise="noisy"))
     keys = jax.random.split(key, 8)
 
-    def noise(k: Array, like: Array, std: float) -> Array:
-        return std * jax.random.normal(k, like.shape)
+    def noise(k: Array, like: Array, scale: Array) -> Array:
+        return scale * jax.random.normal(k, like.shape)
 
-    pos_std, vel_std = params.noise_position_std, params.noise_velocity_std
+    pos_std, vel_std, angvel_std, boundary_std = std[0], std[1], std[2], std[3]
     active = parts.obstacle_active[..., None]
     return parts._replace(
         self_vel=parts.self_vel + noise(keys[0], parts.self_vel, vel_std),
-        self_angvel=parts.self_angvel + noise(keys[1], parts.self_angvel, params.noise_angvel_std),
+        self_angvel=parts.self_angvel + noise(keys[1], parts.self_angvel, angvel_std),
         target_rel=parts.target_rel + noise(keys[2], parts.target_rel, pos_std),
         target_vel=parts.target_vel + noise(keys[3], parts.target_vel, vel_std),
         team_rel=parts.team_rel + noise(keys[4], parts.team_rel, pos_std),
@@ -98,10 +120,10 @@ def add_noise(key: Array, parts: ObservationParts, params: EnvParams) -> Observa
         obstacle_rel=parts.obstacle_rel + active * noise(keys[6], parts.obstacle_rel, pos_std),
         center_rel=parts.center_rel
         + params.obs_position_scale
-        * noise(jax.random.fold_in(keys[7], 0), parts.center_rel, params.noise_boundary_std),
+        * noise(jax.random.fold_in(keys[7], 0), parts.center_rel, boundary_std),
         margin=parts.margin
         + params.obs_margin_scale
-        * noise(jax.random.fold_in(keys[7], 1), parts.margin, params.noise_boundary_std),
+        * noise(jax.random.fold_in(keys[7], 1), parts.margin, boundary_std),
     )
 
 

@@ -35,6 +35,7 @@ from tasrp.env.observation import (
     add_noise,
     encode_observation,
     global_state,
+    observation_noise_std,
     observation_parts,
 )
 from tasrp.env.params import EnvParams
@@ -104,18 +105,25 @@ class PursuitEnv(PipelineEnv):
             "acc_captured_steps": jnp.asarray(0, jnp.int32),
         }
 
-    def reset(self, rng: Array, scenario: Array | None = None) -> State:
+    def reset(
+        self, rng: Array, scenario: Array | None = None, noise_std: Array | None = None
+    ) -> State:
         """A fresh episode; `scenario`, a traced index into SCENARIOS, overrides
-        `params.scenario` (evaluation compiles one reset for all its scenarios)."""
+        `params.scenario` (evaluation compiles one reset for all its scenarios); `noise_std`
+        [4], traced, overrides the noise of `params.noise` (`observation_noise_std`) and is
+        kept in `info["noise_std"]` for every later step and auto-reset."""
+        if noise_std is None:
+            noise_std = observation_noise_std(self.params)
         rng, k_episode, k_noise = jax.random.split(rng, 3)
         layout, target, qpos, qvel = self._new_episode(k_episode, scenario)
         pipeline_state = self.pipeline_init(qpos, qvel)
         phys = self._physical(qpos, qvel, target, layout.obstacles)
-        obs = self._observe(k_noise, phys)
+        obs = self._observe(k_noise, phys, noise_std)
         gstate = global_state(phys, self.params)
         false = jnp.asarray(False)
         info: dict[str, Any] = {
             "rng": rng,
+            "noise_std": noise_std,
             "step": jnp.asarray(0, jnp.int32),
             **self._physical_info(phys, target),
             "layout_blocking": layout.blocking,
@@ -176,10 +184,11 @@ class PursuitEnv(PipelineEnv):
             "obstacles": phys.obstacles,
         }
 
-    def _observe(self, key: Array, phys: PhysicalState) -> Array:
-        parts = observation_parts(phys, self.params)
-        if self.params.noise == "noisy":
-            parts = add_noise(key, parts, self.params)
+    def _observe(self, key: Array, phys: PhysicalState, noise_std: Array | None = None) -> Array:
+        """The observation [2, 55] with noise of std `noise_std` (default: params.noise's)."""
+        if noise_std is None:
+            noise_std = observation_noise_std(self.params)
+        parts = add_noise(key, observation_parts(phys, self.params), self.params, noise_std)
         return encode_observation(parts, self.params)
 
     # -- transition --------------------------------------------------------------------
@@ -199,7 +208,7 @@ class PursuitEnv(PipelineEnv):
     def step(self, state: State, action: Array) -> State:
         """One action period, auto-resetting on done steps (pure, vmappable)."""
         stepped, reset_key = self.transition(state, action)
-        payload = self.reset_payload(reset_key)
+        payload = self.reset_payload(reset_key, state.info["noise_std"])
         return apply_reset(stepped, payload, stepped.done > 0)
 
     def transition(self, state: State, action: Array) -> tuple[State, Array]:
@@ -239,7 +248,7 @@ class PursuitEnv(PipelineEnv):
             p,
         )
         cost = safety_cost(phys.uav_pos, obstacles, failure, p)
-        obs = self._observe(k_noise, phys)
+        obs = self._observe(k_noise, phys, info["noise_std"])
         gstate = global_state(phys, p)
         first = jnp.where(
             (info["acc_first_capture"] < 0) & events.captured, t, info["acc_first_capture"]
@@ -283,8 +292,9 @@ class PursuitEnv(PipelineEnv):
         )
         return stepped, reset_key
 
-    def reset_payload(self, key: Array) -> dict[str, Array]:
-        """What a fresh episode writes into a state: coordinates, layout, info, obs."""
+    def reset_payload(self, key: Array, noise_std: Array) -> dict[str, Array]:
+        """What a fresh episode writes into a state: coordinates, layout, info, obs (with
+        noise of std `noise_std` [4], the env state's `info["noise_std"]`)."""
         k_episode, k_noise = jax.random.split(key)
         layout, target, qpos, qvel = self._new_episode(k_episode)
         phys = self._physical(qpos, qvel, target, layout.obstacles)
@@ -296,7 +306,8 @@ class PursuitEnv(PipelineEnv):
             "layout_gate": layout.gate,
             "global_state": global_state(phys, self.params),
         }
-        return {"qpos": qpos, "qvel": qvel, "obs": self._observe(k_noise, phys), "info": info}
+        obs = self._observe(k_noise, phys, noise_std)
+        return {"qpos": qpos, "qvel": qvel, "obs": obs, "info": info}
 
 
 def apply_reset(state: State, payload: dict[str, Array], mask: Array) -> State:
