@@ -202,6 +202,41 @@ def program_config(config: RunConfig) -> RunConfig:
     return dataclasses.replace(config, seed=0, eval=EvalConfig())
 
 
+# Fields a compiled training program takes as traced values (docs/training.md "Run batches"):
+# configs that differ only in these (and in the evaluation settings) train as one batch.
+TRACED_ENV_FIELDS = (
+    "noise",
+    "noise_position_std",
+    "noise_velocity_std",
+    "noise_angvel_std",
+    "noise_boundary_std",
+)
+TASRP_SWITCHES = ("use_teacher", "use_explicit_risk", "use_residual", "use_cost")
+
+
+def batch_config(config: RunConfig) -> RunConfig:
+    """`config` with every traced field normalised: seed 0, the default evaluation, clean
+    observations at the default noise stds, and for the TASRP family the name `tasrp` with
+    every switch on. Configs with equal batch configs train as one vmapped program."""
+    default_env = EnvParams()
+    env = dataclasses.replace(
+        config.env, **{name: getattr(default_env, name) for name in TRACED_ENV_FIELDS}
+    )
+    algorithm, tasrp = config.algorithm, config.tasrp
+    if algorithm in ABLATION_FLAGS:
+        algorithm = "tasrp"
+        tasrp = dataclasses.replace(tasrp, **{name: True for name in TASRP_SWITCHES})
+    return dataclasses.replace(
+        config, algorithm=algorithm, seed=0, env=env, tasrp=tasrp, eval=EvalConfig()
+    )
+
+
+def batch_key(config: RunConfig) -> str:
+    """The config hash of `batch_config(config)`: two runs may share a batch iff their batch
+    keys are equal."""
+    return batch_config(config).config_hash()
+
+
 def _jsonable(value: Any) -> Any:
     if isinstance(value, dict):
         return {k: _jsonable(v) for k, v in value.items()}

@@ -94,7 +94,7 @@ def test_macpo_seed_batch_trains_resumes_exactly_and_stops_on_nan(tmp_path):
     assert not leaves_equal(first.learner.actor_params, start.learner.actor_params)
 
     path = save_checkpoint(tmp_path / "seeds.ckpt", first)
-    resumed = load_checkpoint(path, trainer.state_template(num_seeds=2))
+    resumed = load_checkpoint(path, trainer.state_template(batch_size=2))
     uninterrupted, metrics_a = trainer.run_chunk_seeds(first, 1)
     again, metrics_b = trainer.run_chunk_seeds(resumed, 1)
     assert leaves_equal(again, uninterrupted) and leaves_equal(metrics_a, metrics_b)

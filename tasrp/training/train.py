@@ -3,8 +3,10 @@
 Everything inside an iteration is pure JAX (rollout under `lax.scan`, GAE, minibatch epochs,
 statistics, curve window); a chunk of N iterations is one jitted `lax.scan`, and the only host
 work happens between chunks: metrics come back as arrays, the divergence check reads their
-finite flags, and the caller may checkpoint, report or stop. Several seeds of one configuration
-run as one vmapped program (`init_seeds` / `run_chunk_seeds`), results kept per seed.
+finite flags, and the caller may checkpoint, report or stop. A run batch (configs with equal
+`tasrp.config.batch_key`: they differ only in the traced fields of `TracedSettings`, the seed
+among them) runs as one vmapped program (`init_batch` / `run_chunk_batch`), results kept per
+member; a single run is a batch of one.
 
     trainer = Trainer(config)
     state = trainer.init(seed_key(config.seed))
@@ -12,6 +14,10 @@ run as one vmapped program (`init_seeds` / `run_chunk_seeds`), results kept per 
     save_checkpoint("run.ckpt", checkpoint_view(state))
     state = load_checkpoint("run.ckpt", trainer.state_template())
     mean_action = trainer.policy_apply(trainer.policy_params(state), obs)   # [..., 2, 4]
+
+    batch = trainer.init_batch([config_a, config_b])    # equal batch_key; leaves gain [M]
+    batch, metrics = trainer.run_chunk_batch(batch, 50)
+    first = trainer.member_metrics(metrics, 0, config_a)   # config_a's own metric names
 
 See docs/training.md for the design.
 """
@@ -37,7 +43,9 @@ from tasrp.algos.rollout import (
     update_observation_stats,
 )
 from tasrp.algos.running_stats import RunningStats, normalize
-from tasrp.config import RunConfig
+from tasrp.algos.tasrp import TasrpSwitches, tasrp_switches
+from tasrp.config import RunConfig, batch_key
+from tasrp.env.observation import observation_noise_std
 from tasrp.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from tasrp.training.training_curves import CurveWindow, advance_window, curve_rows, init_window
 
@@ -46,6 +54,7 @@ Array = jax.Array
 __all__ = [
     "CheckpointError",
     "PolicyParams",
+    "TracedSettings",
     "TrainState",
     "Trainer",
     "TrainingDivergedError",
@@ -57,7 +66,27 @@ __all__ = [
     "make_train",
     "save_checkpoint",
     "seed_key",
+    "traced_settings",
 ]
+
+
+@struct.dataclass
+class TracedSettings:
+    """The values of a run's config that its compiled program takes as traced inputs (besides
+    the seed, which picks the root key): runs that differ only in these share one program.
+
+    noise_std [4]: the observation-noise stds, zeros when clean (`observation_noise_std`);
+    switches: TASRP's ablation switches as 0/1 float32 scalars (`tasrp_switches`; read only
+    by the TASRP family). Under a batch every leaf gains a leading member axis [M].
+    """
+
+    noise_std: Array
+    switches: TasrpSwitches
+
+
+def traced_settings(config: RunConfig) -> TracedSettings:
+    """The TracedSettings of `config`."""
+    return TracedSettings(observation_noise_std(config.env), tasrp_switches(config.tasrp))
 
 
 @struct.dataclass
@@ -67,9 +96,10 @@ class TrainState:
     learner: parameters, optimiser states, lambda_c; normalizers: running statistics;
     env_state: the batched Brax state of the B environments (mid-episode, so a resumed run
     continues exactly); key: the loop's PRNG key; iteration: completed iterations (int32);
-    window: the training-curve accumulators.
+    window: the training-curve accumulators; settings: the run's traced config values.
     """
 
+    settings: TracedSettings
     learner: LearnerState
     normalizers: Normalizers
     env_state: Any
@@ -86,14 +116,16 @@ class PolicyParams(NamedTuple):
 
 
 class TrainingDivergedError(RuntimeError):
-    """A loss, parameter or statistic became NaN or Inf; nothing of that chunk is kept."""
+    """A loss, parameter or statistic became NaN or Inf; nothing of that chunk is kept.
+
+    seed_index: the index of the first diverging batch member (None for a single run)."""
 
     def __init__(
         self, iteration: int, env_step: int, quantities: list[str], seed_index: int | None
     ) -> None:
         self.iteration, self.env_step = iteration, env_step
         self.quantities, self.seed_index = quantities, seed_index
-        where = "" if seed_index is None else f" (seed index {seed_index})"
+        where = "" if seed_index is None else f" (batch member {seed_index})"
         super().__init__(
             f"training diverged at iteration {iteration}, env step {env_step:,}{where}: "
             f"non-finite {', '.join(quantities)}"
@@ -152,10 +184,12 @@ def _all_finite(tree: Any) -> Array:
 
 
 class TrainingProgram:
-    """Pure functions of one configuration: init(key) and run(state, n); no host effects.
+    """Pure functions of one run batch: init(key, settings) and run(state, n); no host effects.
 
-    `env` is a single `PursuitEnv` (default: built from config.env); it is batched over
-    config.train.num_envs with `BatchedPursuitEnv`.
+    `config` is any member's config (the program depends on it only through
+    `batch_config(config)`, plus the defaults of `init`); `env` is a single `PursuitEnv`
+    (default: built from config.env), batched over config.train.num_envs with
+    `BatchedPursuitEnv`.
     """
 
     def __init__(self, config: RunConfig, env: Any = None) -> None:
@@ -169,33 +203,44 @@ class TrainingProgram:
         if train.curve_every_env_steps + self.steps_per_iteration >= 2**31:
             raise ValueError("train.curve_every_env_steps too large for the int32 curve window")
 
-    def init(self, key: Array) -> TrainState:
-        """The state before iteration 0 of the run whose root key is `key`."""
-        return self.init_around(key, self.reset_envs(key))
+    def algorithm_for(self, settings: TracedSettings) -> Algorithm:
+        """The batch's algorithm with a member's (traced) TASRP switches."""
+        return build_algorithm(self.config, settings.switches)
 
-    def reset_envs(self, key: Array) -> Any:
-        """The batched env state [B] that `init(key)` starts from. It depends on the env
-        and B alone, so runs of different algorithms can share one compiled reset."""
+    def init(self, key: Array, settings: TracedSettings | None = None) -> TrainState:
+        """The state before iteration 0 of the run whose root key is `key` and whose traced
+        values are `settings` (default: those of the program's config)."""
+        if settings is None:
+            settings = traced_settings(self.config)
+        return self.init_around(key, self.reset_envs(key, settings), settings)
+
+    def reset_envs(self, key: Array, settings: TracedSettings) -> Any:
+        """The batched env state [B] that `init(key, settings)` starts from. It depends on the
+        env, B and the noise stds alone, so runs of different algorithms can share one
+        compiled reset."""
         _, env_key, _ = _init_keys(key)
-        return _strong_types(self.batched_env.reset(env_key))
+        return _strong_types(self.batched_env.reset(env_key, settings.noise_std))
 
-    def init_around(self, key: Array, env_state: Any) -> TrainState:
-        """`init(key)` given its `reset_envs(key)`: learner, normalisers, loop key, window."""
+    def init_around(self, key: Array, env_state: Any, settings: TracedSettings) -> TrainState:
+        """`init(key, settings)` given its `reset_envs`: learner, normalisers, loop key,
+        window."""
         learner_key, _, loop_key = _init_keys(key)
         obs_size, global_size = self.env.observation_size, self.env.global_state_size
-        learner = self.algorithm.init(learner_key, obs_size, global_size + self.num_agents)
+        algorithm = self.algorithm_for(settings)
+        learner = algorithm.init(learner_key, obs_size, global_size + self.num_agents)
         return TrainState(
+            settings=settings,
             learner=learner,
             normalizers=init_normalizers(obs_size, global_size),
             env_state=env_state,
             key=loop_key,
             iteration=jnp.zeros((), jnp.int32),
-            window=init_window(self.algorithm.metric_names),
+            window=init_window(algorithm.metric_names),
         )
 
     def iteration(self, state: TrainState) -> tuple[TrainState, dict[str, Any]]:
         """One rollout-update cycle (Algorithm 1, lines 6-35)."""
-        train, algorithm = self.config.train, self.algorithm
+        train, algorithm = self.config.train, self.algorithm_for(state.settings)
         key, rollout_key, update_key = jax.random.split(state.key, 3)
         env_state, transitions, tally = collect_rollout(
             self.batched_env,
@@ -246,6 +291,7 @@ class TrainingProgram:
             "finite": finite,
         }
         next_state = TrainState(
+            settings=state.settings,
             learner=learner,
             normalizers=normalizers,
             env_state=env_state,
@@ -299,48 +345,67 @@ def load_policy(path: Any, config: RunConfig) -> PolicyParams:
 
 
 def _first_divergence(
-    metrics: dict[str, Any], steps_per_iteration: int, per_seed: bool
+    metrics: dict[str, Any], steps_per_iteration: int, batched: bool
 ) -> TrainingDivergedError | None:
     names = sorted(metrics["finite"])
     flags = np.stack([np.asarray(metrics["finite"][name]) for name in names], axis=-1)
     iterations = np.asarray(metrics["iteration"])
-    if not per_seed:
+    if not batched:
         flags, iterations = flags[None], iterations[None]
-    bad = ~flags.all(axis=-1)  # [S, n]
+    bad = ~flags.all(axis=-1)  # [M, n]
     if not bad.any():
         return None
     first_step = int(np.argmax(bad.any(axis=0)))
-    seed = int(np.argmax(bad[:, first_step]))
-    iteration = int(iterations[seed, first_step])
-    quantities = [n for n, ok in zip(names, flags[seed, first_step], strict=True) if not ok]
+    member = int(np.argmax(bad[:, first_step]))
+    iteration = int(iterations[member, first_step])
+    quantities = [n for n, ok in zip(names, flags[member, first_step], strict=True) if not ok]
     return TrainingDivergedError(
         iteration,
         (iteration + 1) * steps_per_iteration,
         quantities,
-        seed if per_seed else None,
+        member if batched else None,
     )
+
+
+def reported_metric_names(config: RunConfig) -> tuple[str, ...]:
+    """The learner metrics a run of `config` reports (a TASRP ablation: its own flags')."""
+    return build_algorithm(config).reported_metrics
+
+
+def _restrict(metrics: dict[str, Any], names: tuple[str, ...]) -> dict[str, Any]:
+    """Chunk metrics with the learner metrics (and their curve columns) cut to `names`."""
+    dropped = set(metrics["learner"]) - set(names)
+    if not dropped:
+        return metrics
+    return {
+        **metrics,
+        "learner": {k: v for k, v in metrics["learner"].items() if k not in dropped},
+        "curve": {k: v for k, v in metrics["curve"].items() if k not in dropped},
+    }
 
 
 class Trainer:
     """Chunked driver for the worker: jitted chunks, divergence checks, policy extraction.
 
-    Single run: `init(key)`, `run_chunk(state, n)`. Several seeds in one program:
-    `init_seeds(keys [S, 2])`, `run_chunk_seeds(state, n)` (every leaf gains a leading [S]
-    axis; `seed_states` / `stack_seeds` convert). Each distinct n compiles once.
+    Single run: `init(key)`, `run_chunk(state, n)`. A run batch in one program:
+    `init_batch(configs)`, `run_chunk_batch(state, n)` (every leaf gains a leading [M] axis;
+    `member_states` / `stack_members` convert, `member_metrics` picks one member's). `config`
+    is any member's; each distinct n compiles once.
     """
 
     def __init__(self, config: RunConfig, env: Any = None) -> None:
         self.config = config
         self.program = TrainingProgram(config, env)
         self.algorithm = self.program.algorithm
+        self.batch_key = batch_key(config)
         # The env reset is compiled apart from the learner init: it is the larger program
         # and the same for every algorithm on one env and batch (the compile cache serves it).
         self._reset_envs = jax.jit(self.program.reset_envs)
         self._init_around = jax.jit(self.program.init_around)
-        self._reset_envs_seeds = jax.jit(jax.vmap(self.program.reset_envs))
-        self._init_around_seeds = jax.jit(jax.vmap(self.program.init_around))
+        self._reset_envs_batch = jax.jit(jax.vmap(self.program.reset_envs))
+        self._init_around_batch = jax.jit(jax.vmap(self.program.init_around))
         self._chunks: dict[tuple[int, bool], Any] = {}
-        self._policy_apply = make_policy_apply(config)
+        self._policy_applies = {config.algorithm: make_policy_apply(config)}
 
     @property
     def steps_per_iteration(self) -> int:
@@ -352,69 +417,111 @@ class Trainer:
         return self.config.train.num_iterations
 
     def env_steps(self, state: TrainState) -> int | list[int]:
-        """Environment transitions done so far (per seed for a seed batch)."""
+        """Environment transitions done so far (per member for a batch)."""
         iterations = np.asarray(state.iteration)
         if iterations.ndim:
             return [int(i) * self.steps_per_iteration for i in iterations]
         return int(iterations) * self.steps_per_iteration
 
     def init(self, key: Array) -> TrainState:
-        """`TrainingProgram.init(key)`, as two compiled programs (reset, then the rest)."""
-        return self._init_around(key, self._reset_envs(key))
+        """`TrainingProgram.init(key)` of the trainer's config, as two compiled programs
+        (reset, then the rest)."""
+        settings = traced_settings(self.config)
+        return self._init_around(key, self._reset_envs(key, settings), settings)
 
-    def init_seeds(self, keys: Array) -> TrainState:
-        """Initial states of S seeds from keys `[S, 2]`, stacked on a leading axis."""
-        return self._init_around_seeds(keys, self._reset_envs_seeds(keys))
+    def init_batch(self, configs: list[RunConfig], keys: Array | None = None) -> TrainState:
+        """Initial states of the members `configs` (each with the trainer's batch key),
+        stacked on a leading axis [M]; member i's root key is keys[i] (default:
+        `seed_key(configs[i].seed)`), so it starts as the run trained alone."""
+        for index, config in enumerate(configs):
+            if batch_key(config) != self.batch_key:
+                raise ValueError(
+                    f"member {index} ({config.algorithm}, seed {config.seed}) is not of this "
+                    "batch: its batch_key differs (it differs in an untraced field)"
+                )
+        if keys is None:
+            keys = jnp.stack([seed_key(config.seed) for config in configs])
+        settings = Trainer.stack_members([traced_settings(config) for config in configs])
+        return self._init_around_batch(keys, self._reset_envs_batch(keys, settings), settings)
 
-    def state_template(self, num_seeds: int | None = None) -> Any:
-        """Shapes and dtypes of a state (for `load_checkpoint`), computed without running."""
-        if num_seeds is None:
+    def state_template(self, batch_size: int | None = None) -> Any:
+        """Shapes and dtypes of a state (of a batch of `batch_size`), computed without running
+        (for `load_checkpoint`)."""
+        if batch_size is None:
             return jax.eval_shape(self.program.init, seed_key(0))
-        keys = jax.ShapeDtypeStruct((num_seeds, 2), jnp.uint32)
-        return jax.eval_shape(jax.vmap(self.program.init), keys)
+        keys = jax.ShapeDtypeStruct((batch_size, 2), jnp.uint32)
+        settings = jax.eval_shape(lambda: traced_settings(self.config))
+        stacked = jax.tree_util.tree_map(
+            lambda x: jax.ShapeDtypeStruct((batch_size, *x.shape), x.dtype), settings
+        )
+        return jax.eval_shape(jax.vmap(self.program.init), keys, stacked)
 
-    def chunk_function(self, num_iterations: int, per_seed: bool = False) -> Any:
+    def chunk_function(self, num_iterations: int, batched: bool = False) -> Any:
         """The jitted chunk `state -> (state, metrics)` (exposed for benchmarks: `.lower`)."""
-        cache_key = (num_iterations, per_seed)
+        cache_key = (num_iterations, batched)
         if cache_key not in self._chunks:
 
             def run(state: TrainState) -> tuple[TrainState, Any]:
                 return self.program.run(state, num_iterations)
 
-            self._chunks[cache_key] = jax.jit(jax.vmap(run) if per_seed else run)
+            self._chunks[cache_key] = jax.jit(jax.vmap(run) if batched else run)
         return self._chunks[cache_key]
 
-    def _run(self, state: TrainState, num_iterations: int, per_seed: bool):
+    def _run(self, state: TrainState, num_iterations: int, batched: bool):
         if num_iterations < 1:
             raise ValueError(f"num_iterations must be >= 1, got {num_iterations}")
-        new_state, metrics = self.chunk_function(num_iterations, per_seed)(state)
+        new_state, metrics = self.chunk_function(num_iterations, batched)(state)
         metrics = jax.device_get(metrics)
-        error = _first_divergence(metrics, self.steps_per_iteration, per_seed)
+        error = _first_divergence(metrics, self.steps_per_iteration, batched)
         if error is not None:
             raise error
         return new_state, metrics
 
     def run_chunk(self, state: TrainState, num_iterations: int) -> tuple[TrainState, Any]:
-        """Advance one run by `num_iterations`; metrics are numpy arrays `[n, ...]`.
+        """Advance one run of the trainer's config by `num_iterations`; metrics are numpy
+        arrays `[n, ...]`, the learner's those the config reports.
 
         Raises TrainingDivergedError naming the first iteration and the non-finite quantities.
         """
-        return self._run(state, num_iterations, per_seed=False)
+        new_state, metrics = self._run(state, num_iterations, batched=False)
+        return new_state, _restrict(metrics, self.algorithm.reported_metrics)
 
-    def run_chunk_seeds(self, state: TrainState, num_iterations: int) -> tuple[TrainState, Any]:
-        """`run_chunk` for a seed batch; metrics `[S, n, ...]`."""
-        return self._run(state, num_iterations, per_seed=True)
+    def run_chunk_batch(self, state: TrainState, num_iterations: int) -> tuple[TrainState, Any]:
+        """`run_chunk` for a run batch; metrics `[M, n, ...]` with the learner metrics of the
+        whole family (`member_metrics` gives one member's own). A TrainingDivergedError's
+        seed_index is the first diverging member's index."""
+        return self._run(state, num_iterations, batched=True)
+
+    def member_metrics(self, metrics: Any, index: int, config: RunConfig) -> Any:
+        """Member `index`'s metrics out of `run_chunk_batch`'s, its learner metrics those
+        `config` (the member's) reports."""
+        one = jax.tree_util.tree_map(lambda x: x[index], metrics)
+        return _restrict(one, reported_metric_names(config))
 
     @staticmethod
-    def seed_states(state: TrainState) -> list[TrainState]:
-        """Split a seed batch into one state per seed."""
+    def member_states(state: TrainState) -> list[TrainState]:
+        """Split a batch into one state per member."""
         count = int(np.asarray(state.iteration).shape[0])
         return [jax.tree_util.tree_map(lambda x, i=i: x[i], state) for i in range(count)]
 
     @staticmethod
-    def stack_seeds(states: list[TrainState]) -> TrainState:
-        """Inverse of `seed_states`."""
+    def stack_members(states: list[Any]) -> Any:
+        """Inverse of `member_states` (any list of equal pytrees)."""
         return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *states)
+
+    # Seed batches (members of the trainer's own config at other keys): the names job.py
+    # calls until the execution path moves to run batches.
+    def init_seeds(self, keys: Array) -> TrainState:
+        """`init_batch` of the trainer's config at each of the keys `[S, 2]`."""
+        return self.init_batch([self.config] * int(keys.shape[0]), keys)
+
+    def run_chunk_seeds(self, state: TrainState, num_iterations: int) -> tuple[TrainState, Any]:
+        """`run_chunk_batch` on `init_seeds`' batch; learner metrics those `run_chunk` gives."""
+        new_state, metrics = self.run_chunk_batch(state, num_iterations)
+        return new_state, _restrict(metrics, self.algorithm.reported_metrics)
+
+    seed_states = member_states
+    stack_seeds = stack_members
 
     @staticmethod
     def seed_metrics(metrics: Any, seed_index: int) -> Any:
@@ -426,9 +533,19 @@ class Trainer:
         return PolicyParams(state.learner.actor_params, state.normalizers.obs)
 
     def policy_apply(self, params: PolicyParams, obs: Array) -> Array:
-        """Mean action `[..., 2, 4]` for observations `[..., 2, 55]` (jitted)."""
-        return self._policy_apply(params, obs)
+        """Mean action `[..., 2, 4]` for observations `[..., 2, 55]` of the trainer's config
+        (jitted)."""
+        return self._policy_applies[self.config.algorithm](params, obs)
+
+    def member_policy_apply(self, config: RunConfig) -> Callable[[PolicyParams, Array], Array]:
+        """The jitted evaluation policy of batch member `config` (its own switches)."""
+        if batch_key(config) != self.batch_key:
+            raise ValueError(f"{config.algorithm}, seed {config.seed}: not of this batch")
+        if config.algorithm not in self._policy_applies:
+            self._policy_applies[config.algorithm] = make_policy_apply(config)
+        return self._policy_applies[config.algorithm]
 
     def curve_rows(self, metrics: Any) -> list[tuple[int, str, float]]:
-        """(env_step, metric, value) rows of one seed's chunk metrics."""
+        """(env_step, metric, value) rows of one run's chunk metrics (`run_chunk`'s or
+        `member_metrics`')."""
         return curve_rows(metrics, self.steps_per_iteration)

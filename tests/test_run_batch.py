@@ -1,0 +1,179 @@
+"""Run batches (docs/training.md "Run batches"): which configs share a batch (`batch_key`), and a
+member's training equals the same run trained alone with the same key, for a seed, a noise and
+an ablation member, on the real pursuit env at toy sizes."""
+
+import dataclasses
+
+import tasrp  # noqa: F401  (before jax: sets the CPU XLA flag)
+
+# isort: split
+import jax
+import numpy as np
+import pytest
+
+from tasrp.algos.tasrp import tasrp_metric_names
+from tasrp.config import ABLATION_FLAGS, TasrpConfig, batch_config, batch_key, make_run_config
+from tasrp.training.train import Trainer, seed_key, traced_settings
+
+ENVS, HORIZON = 4, 4
+STEPS_PER_ITERATION = ENVS * HORIZON
+ITERATIONS = 2
+TASRP_FAMILY = tuple(ABLATION_FLAGS)
+
+
+def tiny_config(algorithm="tasrp", noise="clean", seed=0, num_envs=ENVS):
+    return make_run_config(
+        algorithm,
+        scenario="random",
+        noise=noise,
+        seed=seed,
+        env={"episode_actions": 6},
+        train={
+            "num_envs": num_envs,
+            "rollout_length": HORIZON,
+            "num_minibatches": 2,
+            "update_epochs": 2,
+            "total_env_steps": 10 * num_envs * HORIZON,
+            "hidden_sizes": [16, 16],
+            "curve_every_env_steps": 2 * num_envs * HORIZON,
+        },
+    )
+
+
+def test_the_tasrp_family_noise_and_seeds_share_one_batch_key():
+    members = [tiny_config(name, seed=seed) for name in TASRP_FAMILY for seed in (0, 1, 2)]
+    members += [tiny_config("tasrp", "noisy", seed) for seed in (0, 1, 2)]
+    assert len({batch_key(config) for config in members}) == 1
+    # Each member keeps its own identity.
+    assert len({config.config_hash() for config in members}) == len(members) == 21
+    assert batch_config(members[4]) == batch_config(tiny_config())
+    mappo = [tiny_config("mappo", noise, seed) for noise in ("clean", "noisy") for seed in (0, 1)]
+    assert len({batch_key(config) for config in mappo}) == 1
+    assert batch_key(mappo[0]) != batch_key(tiny_config())
+    assert batch_key(tiny_config("happo")) not in {batch_key(mappo[0]), batch_key(tiny_config())}
+    assert batch_key(tiny_config(num_envs=8)) != batch_key(tiny_config())
+    # Other noise stds are traced too; an untraced env field is not.
+    quieter = dataclasses.replace(
+        tiny_config("tasrp", "noisy"),
+        env=tiny_config("tasrp", "noisy").env.replace(noise_position_std=0.01),
+    )
+    assert batch_key(quieter) == batch_key(tiny_config())
+    longer = tiny_config().env.replace(episode_actions=7)
+    assert batch_key(dataclasses.replace(tiny_config(), env=longer)) != batch_key(tiny_config())
+
+
+def test_traced_settings_hold_the_noise_stds_and_the_switches():
+    clean, noisy = traced_settings(tiny_config()), traced_settings(tiny_config("tasrp", "noisy"))
+    np.testing.assert_array_equal(clean.noise_std, np.zeros(4, np.float32))
+    np.testing.assert_allclose(noisy.noise_std, [0.05, 0.03, 0.02, 0.03], rtol=1e-6)
+    switches = traced_settings(tiny_config("tasrp-no-residual")).switches
+    assert [float(v) for v in switches] == [0.0, 1.0, 0.0, 1.0]
+
+
+def assert_close_trees(got, want, what: str) -> None:
+    """Equal to float tolerance: batched matmuls may sum in another order. The learner,
+    normalisers, keys and settings to the seed test's 2e-5 (atol 1e-5 for parameters near 0
+    after Adam steps of 2e-4); the env state to 1e-3, since the quadrotor dynamics amplify the
+    actions' float differences (body rates up to about 17 rad/s after two iterations)."""
+    paths = jax.tree_util.tree_flatten_with_path(got)[0]
+    for (path, x), y in zip(paths, jax.tree_util.tree_leaves(want), strict=True):
+        physics = path[0].name == "env_state"
+        np.testing.assert_allclose(
+            np.asarray(x),
+            np.asarray(y),
+            rtol=1e-3 if physics else 2e-5,
+            atol=1e-4 if physics else 1e-5,
+            err_msg=f"{what}{jax.tree_util.keystr(path)}",
+        )
+
+
+def same_tree(a, b) -> bool:
+    la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    return len(la) == len(lb) and all(
+        np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb, strict=True)
+    )
+
+
+@pytest.fixture(scope="module")
+def trainer():
+    return Trainer(tiny_config())
+
+
+MEMBERS = (
+    tiny_config("tasrp", seed=1),  # a seed member
+    tiny_config("tasrp", "noisy", seed=1),  # a noise member (same key as the seed member)
+    tiny_config("tasrp-no-residual", seed=2),  # ablation members
+    tiny_config("tasrp-no-cost", seed=3),
+)
+
+
+@pytest.fixture(scope="module")
+def batch_run(trainer):
+    state = trainer.init_batch(list(MEMBERS))
+    return trainer.run_chunk_batch(state, ITERATIONS)
+
+
+def test_a_batch_member_trains_as_the_same_run_alone(trainer, batch_run):
+    batch, metrics = batch_run
+    assert metrics["learner"]["actor_loss"].shape == (len(MEMBERS), ITERATIONS)
+    members = Trainer.member_states(batch)
+    for index, config in enumerate(MEMBERS):
+        alone, alone_metrics = trainer.run_chunk_batch(trainer.init_batch([config]), ITERATIONS)
+        (alone,) = Trainer.member_states(alone)
+        assert int(alone.iteration) == ITERATIONS
+        assert_close_trees(members[index], alone, f"member {index} ({config.algorithm})")
+        mine = trainer.member_metrics(metrics, index, config)
+        np.testing.assert_allclose(
+            mine["learner"]["actor_loss"],
+            trainer.member_metrics(alone_metrics, 0, config)["learner"]["actor_loss"],
+            rtol=1e-4,
+            atol=1e-6,
+        )
+    # The noise member starts from the seed member's layouts (same key) with noisy
+    # observations of them.
+    seed, noisy = Trainer.member_states(trainer.init_batch(list(MEMBERS[:2])))
+    np.testing.assert_array_equal(seed.env_state.info["uav_pos"], noisy.env_state.info["uav_pos"])
+    assert not np.array_equal(seed.env_state.obs, noisy.env_state.obs)
+
+
+def test_a_single_run_of_an_ablation_equals_its_batch_of_one(trainer, batch_run):
+    """The single-run path (its own Trainer, unbatched) is the same program as a member."""
+    config = MEMBERS[2]
+    own = Trainer(config)
+    alone, metrics = own.run_chunk(own.init(seed_key(config.seed)), ITERATIONS)
+    member = Trainer.member_states(batch_run[0])[2]
+    assert_close_trees(member, alone, "tasrp-no-residual alone")
+    assert set(metrics["learner"]) == set(tasrp_metric_names(config.tasrp))
+
+
+def test_members_report_their_own_metric_names_and_switched_off_parts_stay(trainer, batch_run):
+    batch, metrics = batch_run
+    members = Trainer.member_states(batch)
+    start = trainer.init_batch(list(MEMBERS))
+    for index, config in enumerate(MEMBERS):
+        mine = trainer.member_metrics(metrics, index, config)
+        assert set(mine["learner"]) == set(tasrp_metric_names(config.tasrp))
+        curve_names = {name for _, name, _ in trainer.curve_rows(mine)}
+        family_only = set(tasrp_metric_names(TasrpConfig())) - set(mine["learner"])
+        assert curve_names and not curve_names & family_only
+    initial = Trainer.member_states(start)
+    # tasrp-no-residual: the safety and gate heads never move; tasrp: they do.
+    for head in ("safety", "gate"):
+        before, after = (s.learner.actor_params["params"][head] for s in (initial[2], members[2]))
+        assert same_tree(before, after)
+        moved = initial[0].learner.actor_params["params"][head]["kernel"]
+        assert not np.array_equal(moved, members[0].learner.actor_params["params"][head]["kernel"])
+    # tasrp-no-cost: lambda_c stays 0 and the cost critic never moves.
+    assert float(members[3].learner.lagrange) == 0.0
+    assert same_tree(
+        initial[3].learner.critic_params["cost"], members[3].learner.critic_params["cost"]
+    )
+    assert not np.array_equal(
+        jax.tree_util.tree_leaves(initial[0].learner.critic_params["cost"])[0],
+        jax.tree_util.tree_leaves(members[0].learner.critic_params["cost"])[0],
+    )
+
+
+def test_a_config_of_another_batch_is_refused(trainer):
+    with pytest.raises(ValueError, match="batch_key differs"):
+        trainer.init_batch([tiny_config(), tiny_config("mappo")])
