@@ -10,7 +10,7 @@ import numpy as np
 from bench.update_profile import update_parts
 from tasrp.algos import build_algorithm, ppo
 from tasrp.algos.base import Batch
-from tasrp.algos.tasrp import tasrp_actor_loss
+from tasrp.algos.tasrp import tasrp_actor_loss, tasrp_switches
 from tasrp.config import make_run_config
 
 OBS, CRITIC_INPUT, AGENTS, ACT = 55, 40, 2, 4
@@ -69,6 +69,7 @@ def test_captured_tasrp_loss_is_eq36_with_teacher_and_cost() -> None:
     expected = tasrp_actor_loss(
         algo.policy,
         config.tasrp,
+        tasrp_switches(config.tasrp),
         config.train,
         config.env,
         learner.actor_params,
