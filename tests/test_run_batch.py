@@ -74,15 +74,20 @@ def assert_close_trees(got, want, what: str) -> None:
     """Equal to float tolerance: batched matmuls may sum in another order. The learner,
     normalisers, keys and settings to the seed test's 2e-5 (atol 1e-5 for parameters near 0
     after Adam steps of 2e-4); the env state to 1e-3, since the quadrotor dynamics amplify the
-    actions' float differences (body rates up to about 17 rad/s after two iterations)."""
+    actions' float differences (body rates up to about 17 rad/s after two iterations), with
+    an absolute tolerance of 1e-5 of the leaf's largest value (at least 1e-4): an element
+    near 0 that sums terms of that size (accelerations up to about 200) carries their
+    rounding."""
     paths = jax.tree_util.tree_flatten_with_path(got)[0]
     for (path, x), y in zip(paths, jax.tree_util.tree_leaves(want), strict=True):
         physics = path[0].name == "env_state"
+        y = np.asarray(y)
+        scale = float(np.abs(y).max()) if y.size and y.dtype.kind == "f" else 0.0
         np.testing.assert_allclose(
             np.asarray(x),
-            np.asarray(y),
+            y,
             rtol=1e-3 if physics else 2e-5,
-            atol=1e-4 if physics else 1e-5,
+            atol=max(1e-4, 1e-5 * scale) if physics else 1e-5,
             err_msg=f"{what}{jax.tree_util.keystr(path)}",
         )
 
