@@ -45,7 +45,9 @@ def measure(
     horizon = config.train.rollout_length
     per_seed = seeds > 1
     if per_seed:
-        state = trainer.init_seeds(jnp.stack([seed_key(s) for s in range(seeds)]))
+        state = trainer.init_batch(
+            [config] * seeds, jnp.stack([seed_key(s) for s in range(seeds)])
+        )
     else:
         state = trainer.init(seed_key(0))
     jax.block_until_ready(state)
@@ -70,7 +72,7 @@ def measure(
         return row
 
     # The pieces, on one seed.
-    single = trainer.seed_states(state)[0] if per_seed else state
+    single = trainer.member_states(state)[0] if per_seed else state
     hover = jnp.zeros((num_envs, 2, 4)).at[..., 0].set(config.env.hover_command)
 
     @jax.jit

@@ -196,7 +196,9 @@ def measure(
         return jax.vmap(fn) if batched else fn
 
     if batched:
-        state: TrainState = trainer.init_seeds(jnp.stack([seed_key(s) for s in range(runs)]))
+        state: TrainState = trainer.init_batch(
+            [config] * runs, jnp.stack([seed_key(s) for s in range(runs)])
+        )
     else:
         state = trainer.init(seed_key(0))
     keys = jax.vmap(jax.random.split)(state.key) if batched else jax.random.split(state.key)

@@ -194,14 +194,6 @@ def is_config_hash(value: object) -> bool:
     return isinstance(value, str) and _CONFIG_HASH.fullmatch(value) is not None
 
 
-def program_config(config: RunConfig) -> RunConfig:
-    """The part of a config the compiled training program depends on: the config with seed 0
-    and the default evaluation protocol (the seed only picks the initial key, and evaluation
-    is not part of training). Runs with equal program configs share one compiled Trainer and
-    may train together as one seed group (docs/platform.md, "Seed groups")."""
-    return dataclasses.replace(config, seed=0, eval=EvalConfig())
-
-
 # Fields a compiled training program takes as traced values (docs/training.md "Run batches"):
 # configs that differ only in these (and in the evaluation settings) train as one batch.
 TRACED_ENV_FIELDS = (

@@ -1,11 +1,13 @@
-"""The job contract: what a run's code (`tasrp.training.job.execute_run`) gets from the platform.
+"""The job contract: what a run's code (`tasrp.training.job.execute_batch`) gets from the
+platform.
 
-`execute_run(config: RunConfig, ctx: JobContext) -> None` trains, checkpoints into
-`ctx.checkpoint_dir` (resuming from what is there), evaluates, and writes through `ctx`.
-It returns normally only when the run is complete; when `ctx.should_stop()` turns true it
-checkpoints and raises `JobStopped`. Every write is its own short transaction and is
-idempotent by natural key, so a resumed attempt never duplicates rows. This module is pure
-Python (no database, no jax) so the job's author can import it anywhere.
+`execute_batch(configs: list[RunConfig], contexts: list[JobContext])` trains each run of a
+batch, checkpoints into its `ctx.checkpoint_dir` (resuming from what is there), evaluates,
+and writes through its `ctx`. It gives a run None only when the run is complete; when
+`ctx.should_stop()` turns true it checkpoints and gives `JobStopped`. Every write is its
+own short transaction and is idempotent by natural key, so a resumed attempt never
+duplicates rows. This module is pure Python (no database, no jax) so the job's author can
+import it anywhere.
 """
 
 from __future__ import annotations

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from tasrp.platform.grid import Grid, parse_grid
-from tasrp.store.database import create_database_engine
+from tasrp.platform.lease import Lease
+from tasrp.platform.queue import claim_batch
+from tasrp.store.database import Database, create_database_engine
 
 POSTGRES_ENV = "TASRP_TEST_POSTGRES_URL"
 
@@ -39,3 +43,9 @@ max_attempts: {max_attempts}
 """,
         f"{name}.yaml",
     )
+
+
+def claim_one(db: Database, worker_id: str, **options: Any) -> Lease | None:
+    """A batch of one (`claim_batch(db, worker_id, 1, ...)`): its lease, or None."""
+    leases = claim_batch(db, worker_id, 1, **options)
+    return leases[0] if leases else None

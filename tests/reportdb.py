@@ -1,6 +1,6 @@
 """DATABASE FIXTURE for the report and gate tests.
 
-Every row below is inserted through the store's own API (enqueue_grid, claim_run,
+Every row below is inserted through the store's own API (enqueue_grid, claim_batch,
 record_provenance, report_progress, write_curves, write_evaluations, write_artifact,
 complete_run, fail_run). The numbers are generated here from a fixed seed to exercise
 reading and rendering; NONE of them is an experimental result.
@@ -26,12 +26,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from dbfixtures import claim_one
 from sqlalchemy import select
 
 from tasrp.contract import EvaluationRow
 from tasrp.platform.grid import parse_grid
 from tasrp.platform.queue import (
-    claim_run,
     complete_run,
     enqueue_grid,
     fail_run,
@@ -184,7 +184,7 @@ def _execute(
     success_shift: float,
 ) -> object:
     """Claim one run and write its results, as a job would; returns the lease."""
-    lease = claim_run(db, "fixture-worker", run_id=run_id)
+    lease = claim_one(db, "fixture-worker", run_id=run_id)
     commit, dirty, device = PROVENANCE.get(key, DEFAULT_PROVENANCE)
     record_provenance(
         db, lease,
@@ -247,7 +247,7 @@ def _earlier_attempt(db: Database, run_id: int, key: tuple[str, str, int]) -> fl
     if key not in EARLIER_ATTEMPT:
         return 0.0
     commit, device, wall = EARLIER_ATTEMPT[key]
-    lease = claim_run(db, "fixture-worker-h200", run_id=run_id)
+    lease = claim_one(db, "fixture-worker-h200", run_id=run_id)
     record_provenance(db, lease, {"git_commit": commit, "git_dirty": False,
                                   "device_name": device, "device_kind": "gpu"})
     release_run(db, lease, wall_time_s=wall)

@@ -7,13 +7,14 @@ import io
 import json
 
 import pytest
-from dbfixtures import tiny_grid
+from dbfixtures import claim_one, tiny_grid
+from entrypoint import SMOKE_GRID, run_tasrp
 from typer.testing import CliRunner
 
 from tasrp.cli import app
 from tasrp.contract import EvaluationRow
 from tasrp.platform.progress import LiveProgress, format_duration, format_steps, read_status
-from tasrp.platform.queue import claim_run, complete_run, enqueue_grid, report_progress
+from tasrp.platform.queue import complete_run, enqueue_grid, report_progress
 from tasrp.platform.results import write_artifact, write_curves, write_evaluations
 from tasrp.store.database import open_database
 
@@ -34,14 +35,14 @@ def results_db(tmp_path):
     path = tmp_path / "results.db"
     db = open_database(path)
     enqueue_grid(db, tiny_grid(name="demo", seeds="[0, 1, 2]"))
-    done = claim_run(db, "w-a")
+    done = claim_one(db, "w-a")
     write_evaluations(db, done, [_row(s, r, 0.5 + 0.25 * r) for s in SCENARIOS for r in (0, 1)])
     write_curves(db, done, [(384, "success_rate", 0.1), (768, "success_rate", 0.2)])
     policy = tmp_path / "policy.bin"
     policy.write_bytes(b"weights")
     write_artifact(db, done, "policy", policy)
     complete_run(db, done, 12.0)
-    running = claim_run(db, "w-b")
+    running = claim_one(db, "w-b")
     report_progress(db, running, 384, 1152, 100.0)
     write_evaluations(db, running, [_row("gate", 0, 1.0)])
     db.close()
@@ -189,11 +190,20 @@ def test_worker_for_an_unknown_experiment_is_bad_input(results_db):
     assert "no experiment named 'nope'" in result.stderr
 
 
-def test_a_seed_group_below_one_is_bad_input(results_db, tmp_path):
-    for command in (["worker", "--db", str(results_db)],
-                    ["run", str(tmp_path / "grid.yaml"), "--db", str(results_db)]):
-        result = _invoke(*command, "--seed-group", "0")
-        assert result.exit_code == 2 and "--seed-group" in result.output
+@pytest.mark.parametrize("value", ["0", "-1", "x", "2.5"])
+def test_a_bad_batch_is_one_line_of_bad_input_and_leaves_the_database_alone(
+    results_db, tmp_path, value
+):
+    fresh = tmp_path / "fresh.db"
+    before = results_db.read_bytes()
+    commands = (["worker", "--db", str(results_db)], ["run", str(SMOKE_GRID), "--db", str(fresh)])
+    for command in commands:
+        done = run_tasrp(*command, "--batch", value, cwd=tmp_path)
+        assert done.returncode == 2, done.stderr
+        assert done.stderr.splitlines() == [
+            f"tasrp: --batch must be a whole number >= 1 or 'auto', got {value!r}"
+        ]
+    assert results_db.read_bytes() == before and not fresh.exists()
 
 
 @pytest.mark.parametrize(

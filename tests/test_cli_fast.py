@@ -14,13 +14,13 @@ import time
 from pathlib import Path
 
 import pytest
-from dbfixtures import tiny_grid
+from dbfixtures import claim_one, tiny_grid
 from entrypoint import ROOT, cli_env
 from typer.testing import CliRunner
 
 from tasrp import _LineFilter
 from tasrp.cli import app
-from tasrp.platform.queue import claim_run, complete_run, enqueue_grid, report_progress
+from tasrp.platform.queue import complete_run, enqueue_grid, report_progress
 from tasrp.store.database import open_database
 
 HEAVY_MODULES = ("jax", "pandas", "matplotlib", "scipy", "mujoco", "brax")
@@ -102,7 +102,7 @@ def two_runs(tmp_path):
     path = tmp_path / "two.db"
     db = open_database(path)
     enqueue_grid(db, tiny_grid(name="demo", seeds="[0, 1]"))
-    complete_run(db, claim_run(db, "w-a"), 12.0)
+    complete_run(db, claim_one(db, "w-a"), 12.0)
     db.close()
     return path
 
@@ -135,7 +135,7 @@ def test_status_with_everything_done_says_nothing_is_left(tmp_path):
     path = tmp_path / "done.db"
     db = open_database(path)
     enqueue_grid(db, tiny_grid(name="demo", seeds="[0]"))
-    complete_run(db, claim_run(db, "w-a"), 1.0)
+    complete_run(db, claim_one(db, "w-a"), 1.0)
     db.close()
     result = CliRunner().invoke(app, ["status", "--db", str(path)])
     assert "nothing running and nothing queued" in result.stdout
@@ -143,7 +143,7 @@ def test_status_with_everything_done_says_nothing_is_left(tmp_path):
 
 def test_status_shows_a_run_whose_lease_expired_as_stale(two_runs):
     db = open_database(two_runs)
-    lease = claim_run(db, "w-dead", lease_seconds=0.05)
+    lease = claim_one(db, "w-dead", lease_seconds=0.05)
     report_progress(db, lease, 384, 1152, 100.0, lease_seconds=0.05)
     db.close()
     time.sleep(0.3)  # the lease runs out: its worker is gone

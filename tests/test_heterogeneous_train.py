@@ -86,21 +86,21 @@ def test_learner_state_round_trips_through_a_checkpoint(algorithm, tmp_path):
 def test_macpo_seed_batch_trains_resumes_exactly_and_stops_on_nan(tmp_path):
     trainer = Trainer(tiny_config("macpo"))
     keys = jnp.stack([seed_key(1), seed_key(2)])
-    start = trainer.init_seeds(keys)
-    first, metrics = trainer.run_chunk_seeds(start, 1)
+    start = trainer.init_batch([trainer.config] * 2, keys)
+    first, metrics = trainer.run_chunk_batch(start, 1)
     assert set(metrics["learner"]) == set(trainer.algorithm.metric_names)
-    seeds = Trainer.seed_states(first)
+    seeds = Trainer.member_states(first)
     assert not leaves_equal(seeds[0].learner.actor_params, seeds[1].learner.actor_params)
     assert not leaves_equal(first.learner.actor_params, start.learner.actor_params)
 
     path = save_checkpoint(tmp_path / "seeds.ckpt", first)
     resumed = load_checkpoint(path, trainer.state_template(batch_size=2))
-    uninterrupted, metrics_a = trainer.run_chunk_seeds(first, 1)
-    again, metrics_b = trainer.run_chunk_seeds(resumed, 1)
+    uninterrupted, metrics_a = trainer.run_chunk_batch(first, 1)
+    again, metrics_b = trainer.run_chunk_batch(resumed, 1)
     assert leaves_equal(again, uninterrupted) and leaves_equal(metrics_a, metrics_b)
     np.testing.assert_array_equal(metrics_b["iteration"], [[1], [1]])
 
     with pytest.raises(TrainingDivergedError) as raised:
-        trainer.run_chunk_seeds(Trainer.stack_seeds([seeds[0], poison(seeds[1])]), 1)
+        trainer.run_chunk_batch(Trainer.stack_members([seeds[0], poison(seeds[1])]), 1)
     assert raised.value.seed_index == 1 and raised.value.iteration == 1
     assert "actor_params" in raised.value.quantities

@@ -1,9 +1,9 @@
-"""`execute_run` on a real tiny training run, with a JobContext that records every call:
-curves, checkpoint, evaluation rows and artifacts, monotone progress, a stop after the first
-chunk resumed to the same final state, a finished run re-executed without training; and
-`execute_group` (seed groups): members equal to the runs alone, a stopped and resumed group
-equal to the uninterrupted one, a partner at another iteration released untouched, a
-diverging member failing alone."""
+"""`execute_batch` on real tiny training runs, with a JobContext that records every call. A
+batch of one: curves, checkpoint, evaluation rows and artifacts, monotone progress, a stop
+after the first chunk resumed to the same final state, a finished run re-executed without
+training. Larger batches: members equal to the runs alone (a noisy member evaluated with its
+own noise), a stopped and resumed batch equal to the uninterrupted one, a partner at
+another iteration released untouched, a diverging member failing alone."""
 
 import tasrp  # noqa: F401  (before jax: sets the CPU XLA flag)
 
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from entrypoint import SMOKE_GRID
 
-from tasrp.config import make_run_config, program_config
+from tasrp.config import batch_config, make_run_config
 from tasrp.contract import EvaluationRow, JobContext, JobStopped
 from tasrp.platform.grid import expand, load_grid
 from tasrp.training.evaluate import evaluate_checkpoint
@@ -25,9 +25,9 @@ from tasrp.training.job import (
     CHECKPOINT_NAME,
     Throughput,
     _cached_trainer,
+    batch_trainer,
     chunk_iterations,
-    execute_group,
-    execute_run,
+    execute_batch,
 )
 from tasrp.training.train import load_checkpoint
 from tasrp.trajectory import load_trajectory
@@ -39,11 +39,12 @@ SMOKE_SPEC = load_grid(SMOKE_GRID).spec
 pytestmark = pytest.mark.usefixtures("smoke_run")
 
 
-def tiny_config(seed=3, **train):
-    """The smoke grid's MAPPO cell at `seed`, with `train` overrides."""
+def tiny_config(seed=3, noise="clean", **train):
+    """The smoke grid's MAPPO cell at `seed` and `noise`, with `train` overrides."""
+    axes = {"algorithm": ["mappo"], "seed": [seed], "noise": [noise]}
     spec = SMOKE_SPEC.model_copy(update={
         "base": SMOKE_SPEC.base.model_copy(update={"train": {**SMOKE_SPEC.base.train, **train}}),
-        "grid": SMOKE_SPEC.grid.model_copy(update={"algorithm": ["mappo"], "seed": [seed]}),
+        "grid": SMOKE_SPEC.grid.model_copy(update=axes),
     })
     (cell,) = expand(spec)
     return cell.config
@@ -56,6 +57,13 @@ SCENARIOS = CONFIG.eval.scenarios
 ROUNDS, INSTANCES = CONFIG.eval.rounds, CONFIG.eval.instances
 assert ITERATIONS == 3 and chunk_iterations(CONFIG) == 1, "the tests follow 3 chunks of 1"
 FIRST, SECOND, LAST = STEPS_PER_ITERATION, 2 * STEPS_PER_ITERATION, 3 * STEPS_PER_ITERATION
+
+
+def execute_run(config, ctx) -> None:
+    """A single run: `execute_batch` of one, its outcome raised."""
+    [outcome] = execute_batch([config], [ctx])
+    if outcome is not None:
+        raise outcome
 
 
 @dataclass
@@ -97,8 +105,7 @@ class RecordingContext:
 
 
 def final_state(directory: Path):
-    trainer = _cached_trainer(program_config(CONFIG)).trainer
-    return load_checkpoint(directory / CHECKPOINT_NAME, trainer.state_template())
+    return load_checkpoint(directory / CHECKPOINT_NAME, batch_trainer(CONFIG).state_template())
 
 
 @pytest.fixture(scope="module")
@@ -203,7 +210,7 @@ def test_another_seed_reuses_the_compiled_trainer_and_trains_differently(
     stopped_and_resumed, tmp_path
 ):
     other = dataclasses.replace(CONFIG, seed=4)
-    assert _cached_trainer(program_config(other)) is _cached_trainer(program_config(CONFIG))
+    assert batch_trainer(other) is batch_trainer(CONFIG)
     ctx = RecordingContext(tmp_path, stop_at=1)
     with pytest.raises(JobStopped):
         execute_run(other, ctx)
@@ -215,7 +222,7 @@ def test_another_seed_reuses_the_compiled_trainer_and_trains_differently(
     assert not all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in pairs)
 
 
-# Seed groups: several seeds of one config in one vmapped program (execute_group).
+# Batches of several runs in one vmapped program.
 
 SEEDS = (3, 4)
 GROUP_CONFIGS = [tiny_config(seed=seed) for seed in SEEDS]
@@ -239,7 +246,7 @@ def seed4_alone(tmp_path_factory):
 @pytest.fixture(scope="module")
 def group(tmp_path_factory):
     contexts = [RecordingContext(tmp_path_factory.mktemp(f"group-{s}")) for s in SEEDS]
-    assert execute_group(GROUP_CONFIGS, contexts) == [None, None]
+    assert execute_batch(GROUP_CONFIGS, contexts) == [None, None]
     return contexts
 
 
@@ -247,15 +254,15 @@ def group(tmp_path_factory):
 def group_stopped_and_resumed(tmp_path_factory):
     directories = [tmp_path_factory.mktemp(f"group-resumed-{s}") for s in SEEDS]
     stopped = [RecordingContext(directories[0], stop_at=1), RecordingContext(directories[1])]
-    outcomes = execute_group(GROUP_CONFIGS, stopped)
+    outcomes = execute_batch(GROUP_CONFIGS, stopped)
     assert [type(o) for o in outcomes] == [JobStopped, JobStopped]
     after_stop = [final_state(d) for d in directories]
     resumed = [RecordingContext(d) for d in directories]
-    assert execute_group(GROUP_CONFIGS, resumed) == [None, None]
+    assert execute_batch(GROUP_CONFIGS, resumed) == [None, None]
     return stopped, after_stop, resumed
 
 
-def test_a_seed_group_trains_each_member_as_it_would_train_alone(
+def test_a_batch_trains_each_member_as_it_would_train_alone(
     group, uninterrupted, seed4_alone
 ):
     for member, alone in zip(group, (uninterrupted, seed4_alone), strict=True):
@@ -278,12 +285,12 @@ def test_a_seed_group_trains_each_member_as_it_would_train_alone(
         kinds = sorted(kind for kind, _ in member.artifacts)
         assert kinds == ["checkpoint"] + ["trajectory"] * len(SCENARIOS)
         assert all(path.parent == member.checkpoint_dir for _, path in member.artifacts)
-    assert (1, 2) in _cached_trainer(program_config(CONFIG)).sizes_run  # the vmapped program
+    assert (1, 2) in _cached_trainer(batch_config(CONFIG)).sizes_run  # the batch of two
     seed3, seed4 = (leaves(final_state(m.checkpoint_dir)) for m in group)
     assert not all(np.array_equal(x, y) for x, y in zip(seed3, seed4, strict=True))
 
 
-def test_a_stopped_and_resumed_seed_group_equals_the_uninterrupted_group(
+def test_a_stopped_and_resumed_batch_equals_the_uninterrupted_batch(
     group, group_stopped_and_resumed
 ):
     stopped, after_stop, resumed = group_stopped_and_resumed
@@ -312,7 +319,7 @@ def test_a_partner_at_another_iteration_is_released_untouched(
     save_checkpoint(saved, group_stopped_and_resumed[1][1])  # seed 4 at iteration 1
     before = saved.read_bytes()
     reports = []
-    outcomes = execute_group(
+    outcomes = execute_batch(
         GROUP_CONFIGS, [lead, partner],
         on_outcome=lambda i, outcome: reports.append((i, outcome, len(lead.calls))),
     )
@@ -333,32 +340,55 @@ def test_a_diverging_member_fails_alone_and_the_others_are_released_saved(tmp_pa
         TrainingDivergedError,
         checkpoint_view,
         save_checkpoint,
-        seed_key,
     )
 
-    trainer = _cached_trainer(program_config(CONFIG)).trainer
+    trainer = batch_trainer(CONFIG)
+
+    def initial(config):
+        [state] = trainer.member_states(trainer.init_batch([config]))
+        return state
+
     contexts = [RecordingContext(tmp_path / str(s)) for s in SEEDS]
     for ctx in contexts:
         ctx.checkpoint_dir.mkdir()
-    good = trainer.init(seed_key(SEEDS[1]))
+    good = initial(GROUP_CONFIGS[1])
     bad = good.replace(
         learner=good.learner.replace(
             actor_params=jax.tree_util.tree_map(lambda x: x * np.nan, good.learner.actor_params)
         )
     )
     save_checkpoint(contexts[1].checkpoint_dir / CHECKPOINT_NAME, bad)  # iteration 0, NaN
-    outcomes = execute_group(GROUP_CONFIGS, contexts)
+    outcomes = execute_batch(GROUP_CONFIGS, contexts)
     assert isinstance(outcomes[1], TrainingDivergedError) and outcomes[1].seed_index == 1
-    assert isinstance(outcomes[0], JobStopped) and "seed 4" in str(outcomes[0])
+    assert isinstance(outcomes[0], JobStopped) and "mappo clean seed 4" in str(outcomes[0])
     kept = final_state(contexts[0].checkpoint_dir)  # seed 3's last good state, saved
     assert int(kept.iteration) == 0
-    last_good = checkpoint_view(trainer.init(seed_key(SEEDS[0])))  # as a checkpoint keeps it
+    last_good = checkpoint_view(initial(GROUP_CONFIGS[0]))  # as a checkpoint keeps it
     for x, y in zip(leaves(kept), leaves(last_good), strict=True):
         np.testing.assert_array_equal(x, y)
     assert all(ctx.curves == [] and ctx.evaluations == [] for ctx in contexts)
 
 
-def test_a_group_of_different_programs_is_refused(tmp_path):
+def test_a_batch_of_different_batch_keys_is_refused(tmp_path):
     other = tiny_config(seed=4, learning_rate=1e-3)
-    outcomes = execute_group([CONFIG, other], [RecordingContext(tmp_path)] * 2)
+    outcomes = execute_batch([CONFIG, other], [RecordingContext(tmp_path)] * 2)
     assert all(isinstance(o, ValueError) for o in outcomes)
+
+
+def test_a_noisy_member_trains_as_the_noisy_run_alone_and_is_evaluated_noisy(
+    uninterrupted, tmp_path
+):
+    """A clean and a noisy run of one cell share a batch; each member is evaluated with its
+    own observation noise."""
+    noisy = tiny_config(noise="noisy")
+    alone = RecordingContext(tmp_path / "alone")
+    execute_run(noisy, alone)
+    contexts = [RecordingContext(tmp_path / name) for name in ("clean", "noisy")]
+    assert execute_batch([CONFIG, noisy], contexts) == [None, None]
+    for member, single in zip(contexts, (uninterrupted, alone), strict=True):
+        for x, y in zip(leaves(final_state(member.checkpoint_dir)),
+                        leaves(final_state(single.checkpoint_dir)), strict=True):
+            np.testing.assert_allclose(x, y, rtol=1e-3, atol=1e-5)
+    saved = contexts[1].checkpoint_dir / CHECKPOINT_NAME
+    assert contexts[1].evaluations == evaluate_checkpoint(noisy, saved).rows
+    assert contexts[1].evaluations != evaluate_checkpoint(CONFIG, saved).rows  # seen clean

@@ -11,11 +11,11 @@ import subprocess
 import time
 
 import pytest
-from dbfixtures import tiny_grid
+from dbfixtures import claim_one, tiny_grid
 from entrypoint import SMOKE_GRID, TASRP, cli_env
 
 from tasrp.platform.progress import ProgressCadence, ProgressLines, progress_line, read_status
-from tasrp.platform.queue import claim_run, complete_run, enqueue_grid, report_progress
+from tasrp.platform.queue import complete_run, enqueue_grid, report_progress
 from tasrp.store.database import open_database
 
 
@@ -29,7 +29,7 @@ def test_a_runs_phase_follows_what_its_worker_writes(tmp_path):
         return read_status(db).runs[0].phase
 
     assert phase() == "queued"
-    lease = claim_run(db, "w")
+    lease = claim_one(db, "w")
     assert phase() == "compiling"
     report_progress(db, lease, 384, 1152, 50.0)
     assert phase() == "training"
@@ -69,7 +69,7 @@ def test_plain_lines_follow_running_runs_and_the_grid(tmp_path):
     printed: list[str] = []
     lines = ProgressLines("demo", printed.append, ProgressCadence(every_s=30.0))
     lines.update(read_status(db), now=0.0)
-    lease = claim_run(db, "w")
+    lease = claim_one(db, "w")
     report_progress(db, lease, 384, 1152, 100.0)
     lines.update(read_status(db), now=1.0)
     lines.update(read_status(db), now=2.0)  # nothing new: no line

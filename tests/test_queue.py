@@ -6,21 +6,22 @@ import multiprocessing
 import time
 
 import pytest
-from dbfixtures import tiny_grid
+from dbfixtures import claim_one, tiny_grid
 from sqlalchemy import func, select, update
 
 from tasrp.contract import LeaseLost
 from tasrp.platform.queue import (
-    claim_group,
-    claim_run,
+    claim_batch,
     complete_run,
     enqueue_grid,
     experiment_id,
     fail_run,
     heartbeat,
+    queued_runs,
     record_provenance,
     release_run,
     report_progress,
+    same_batch,
     status_counts,
 )
 from tasrp.store.database import open_database
@@ -35,6 +36,11 @@ def _count(db, table) -> int:
 def _run(db, run_id: int) -> Run:
     with db.session(write=False) as session:
         return session.get(Run, run_id)
+
+
+def _runs(db) -> list[Run]:
+    with db.session(write=False) as session:
+        return list(session.scalars(select(Run).order_by(Run.id)))
 
 
 def _attempts(db, run_id: int) -> list[Attempt]:
@@ -81,10 +87,10 @@ def test_a_run_shared_by_two_grids_is_one_run(db):
 
 def test_claims_take_runs_oldest_first_then_none(db):
     enqueue_grid(db, tiny_grid(seeds="[0, 1, 2]"))
-    leases = [claim_run(db, "w", lease_seconds=30) for _ in range(3)]
+    leases = [claim_one(db, "w", lease_seconds=30) for _ in range(3)]
     assert [lease.run_id for lease in leases] == [1, 2, 3]
     assert all(lease.attempt == 1 for lease in leases)
-    assert claim_run(db, "w", lease_seconds=30) is None
+    assert claim_one(db, "w", lease_seconds=30) is None
     run = _run(db, 1)
     assert (run.status, run.worker_id, run.attempts) == ("running", "w", 1)
     assert run.lease_expires_at == pytest.approx(run.heartbeat_at + 30, abs=1e-3)
@@ -94,31 +100,31 @@ def test_claims_can_be_scoped_to_an_experiment_or_a_run(db):
     enqueue_grid(db, tiny_grid(name="a", seeds="[0]"))
     enqueue_grid(db, tiny_grid(name="b", seeds="[1, 2]"))
     only_b = experiment_id(db, "b")
-    assert claim_run(db, "w", experiment=only_b).run_id == 2
-    assert claim_run(db, "w", run_id=1).run_id == 1
-    assert claim_run(db, "w", run_id=1) is None  # already taken
-    assert claim_run(db, "w", experiment=only_b).run_id == 3
-    assert claim_run(db, "w", experiment=only_b) is None
+    assert claim_one(db, "w", experiment=only_b).run_id == 2
+    assert claim_one(db, "w", run_id=1).run_id == 1
+    assert claim_one(db, "w", run_id=1) is None  # already taken
+    assert claim_one(db, "w", experiment=only_b).run_id == 3
+    assert claim_one(db, "w", experiment=only_b) is None
 
 
 def test_heartbeat_extends_the_lease_on_the_database_clock(db):
     enqueue_grid(db, tiny_grid(seeds="[0]"))
-    lease = claim_run(db, "w1", lease_seconds=30)
+    lease = claim_one(db, "w1", lease_seconds=30)
     first = _run(db, lease.run_id).lease_expires_at
     time.sleep(0.05)
     heartbeat(db, lease, lease_seconds=30)
     run = _run(db, lease.run_id)
     assert run.lease_expires_at > first
     assert run.lease_expires_at == pytest.approx(run.heartbeat_at + 30, abs=1e-3)
-    assert claim_run(db, "w2", lease_seconds=30) is None  # a live lease is not reclaimed
+    assert claim_one(db, "w2", lease_seconds=30) is None  # a live lease is not reclaimed
 
 
 def test_stale_lease_is_reclaimed_after_expiry(db):
     enqueue_grid(db, tiny_grid(seeds="[0]"))
-    old = claim_run(db, "w1", lease_seconds=0.3)
-    assert claim_run(db, "w2", lease_seconds=30) is None
+    old = claim_one(db, "w1", lease_seconds=0.3)
+    assert claim_one(db, "w2", lease_seconds=30) is None
     time.sleep(0.5)
-    new = claim_run(db, "w2", lease_seconds=30)
+    new = claim_one(db, "w2", lease_seconds=30)
     assert (new.run_id, new.attempt) == (old.run_id, 2)
     run = _run(db, new.run_id)
     assert (run.status, run.worker_id, run.attempts) == ("running", "w2", 2)
@@ -138,11 +144,11 @@ def test_stale_lease_is_reclaimed_after_expiry(db):
 
 def test_expired_lease_after_the_last_attempt_fails_the_run(db):
     enqueue_grid(db, tiny_grid(seeds="[0]", max_attempts=2))
-    claim_run(db, "w1", lease_seconds=0.2)
+    claim_one(db, "w1", lease_seconds=0.2)
     time.sleep(0.3)
-    assert claim_run(db, "w2", lease_seconds=0.2).attempt == 2
+    assert claim_one(db, "w2", lease_seconds=0.2).attempt == 2
     time.sleep(0.3)
-    assert claim_run(db, "w3", lease_seconds=30) is None
+    assert claim_one(db, "w3", lease_seconds=30) is None
     run = _run(db, 1)
     assert (run.status, run.attempts) == ("failed", 2)
     assert run.error.startswith("attempt 2: lease of worker w2 expired")
@@ -153,27 +159,27 @@ def test_failures_are_retried_up_to_the_limit_with_the_error_stored(db):
     enqueue_grid(db, tiny_grid(seeds="[0]", max_attempts=3))
     statuses = []
     for attempt in (1, 2, 3):
-        lease = claim_run(db, f"w{attempt}")
+        lease = claim_one(db, f"w{attempt}")
         assert lease.attempt == attempt
         statuses.append(fail_run(db, lease, f"RuntimeError: boom {attempt}", 2.0))
         assert _run(db, 1).error == f"attempt {attempt}: RuntimeError: boom {attempt}"
     assert statuses == ["queued", "queued", "failed"]
-    assert claim_run(db, "w4") is None
+    assert claim_one(db, "w4") is None
     run = _run(db, 1)
     assert (run.status, run.attempts, run.wall_time_s) == ("failed", 3, 6.0)
 
 
 def test_permanent_failure_skips_the_retries(db):
     enqueue_grid(db, tiny_grid(seeds="[0]", max_attempts=3))
-    assert fail_run(db, claim_run(db, "w"), "bad config", 0.0, permanent=True) == "failed"
-    assert claim_run(db, "w") is None
+    assert fail_run(db, claim_one(db, "w"), "bad config", 0.0, permanent=True) == "failed"
+    assert claim_one(db, "w") is None
 
 
 def test_retry_failed_requeues_with_a_fresh_budget(db):
     grid = tiny_grid(seeds="[0, 1]", max_attempts=1)
     enqueue_grid(db, grid)
-    fail_run(db, claim_run(db, "w"), "boom", 0.0)
-    complete_run(db, claim_run(db, "w"), 1.0)
+    fail_run(db, claim_one(db, "w"), "boom", 0.0)
+    complete_run(db, claim_one(db, "w"), 1.0)
     assert enqueue_grid(db, grid).requeued == 0
     assert enqueue_grid(db, grid, retry_failed=True).requeued == 1
     run = _run(db, 1)
@@ -183,10 +189,10 @@ def test_retry_failed_requeues_with_a_fresh_budget(db):
 
 def test_release_gives_the_run_back_without_using_an_attempt(db):
     enqueue_grid(db, tiny_grid(seeds="[0]", max_attempts=1))
-    release_run(db, claim_run(db, "w1"), 3.0)
+    release_run(db, claim_one(db, "w1"), 3.0)
     run = _run(db, 1)
     assert (run.status, run.attempts, run.wall_time_s) == ("queued", 0, 3.0)
-    lease = claim_run(db, "w2")
+    lease = claim_one(db, "w2")
     assert lease.attempt == 1
     report_progress(db, lease, 384, 1152, 1234.5)
     complete_run(db, lease, 2.0)
@@ -198,17 +204,17 @@ def test_release_gives_the_run_back_without_using_an_attempt(db):
 
 def test_device_time_divides_each_attempts_wall_time_by_the_runs_sharing_the_device(db):
     enqueue_grid(db, tiny_grid(seeds="[0, 1]", max_attempts=2))
-    release_run(db, claim_run(db, "w", run_id=1), 6.0, sharing=3)
-    fail_run(db, claim_run(db, "w", run_id=1), "crash", 4.0, sharing=2)
-    complete_run(db, claim_run(db, "w", run_id=1), 1.0)
+    release_run(db, claim_one(db, "w", run_id=1), 6.0, sharing=3)
+    fail_run(db, claim_one(db, "w", run_id=1), "crash", 4.0, sharing=2)
+    complete_run(db, claim_one(db, "w", run_id=1), 1.0)
     run = _run(db, 1)
     assert (run.wall_time_s, run.device_time_s) == (11.0, pytest.approx(2.0 + 2.0 + 1.0))
     with db.session() as session:  # as schema 0002 leaves a run trained before it
         session.execute(update(Run).where(Run.id == 2).values(device_time_s=None))
-    complete_run(db, claim_run(db, "w", run_id=2), 5.0, sharing=5)
+    complete_run(db, claim_one(db, "w", run_id=2), 5.0, sharing=5)
     assert (_run(db, 2).wall_time_s, _run(db, 2).device_time_s) == (5.0, None)
     with pytest.raises(ValueError, match="sharing the device"):
-        complete_run(db, claim_run(db, "w"), 1.0, sharing=0)
+        complete_run(db, claim_one(db, "w"), 1.0, sharing=0)
 
 
 def _device(name: str, commit: str) -> dict[str, object]:
@@ -219,7 +225,7 @@ def _device(name: str, commit: str) -> dict[str, object]:
 def test_every_claim_leaves_an_attempt_row_with_its_own_provenance_and_time(db):
     # A run trained over three device commands on two cards: each claim is a row.
     enqueue_grid(db, tiny_grid(seeds="[0]", max_attempts=2))
-    first = claim_run(db, "h200-w0")
+    first = claim_one(db, "h200-w0")
     record_provenance(db, first, _device("NVIDIA H200 x1", "aaa1111"))
     report_progress(db, first, 400, 1152, 10.0)
     (open_attempt,) = _attempts(db, 1)
@@ -227,10 +233,10 @@ def test_every_claim_leaves_an_attempt_row_with_its_own_provenance_and_time(db):
         "running", None, 0,
     )
     release_run(db, first, 6.0, sharing=3)
-    second = claim_run(db, "h200-w1")
+    second = claim_one(db, "h200-w1")
     report_progress(db, second, 800, 1152, 10.0)
     fail_run(db, second, "RuntimeError: boom", 4.0)
-    third = claim_run(db, "h100-w0")
+    third = claim_one(db, "h100-w0")
     record_provenance(db, third, _device("NVIDIA H100 80GB HBM3 x1", "bbb2222"))
     report_progress(db, third, 1152, 1152, 10.0)
     complete_run(db, third, 2.0, sharing=2)
@@ -256,11 +262,11 @@ def test_every_claim_leaves_an_attempt_row_with_its_own_provenance_and_time(db):
 
 def test_a_failed_run_and_an_expired_lease_close_their_attempts(db):
     enqueue_grid(db, tiny_grid(seeds="[0, 1]", max_attempts=1))
-    fail_run(db, claim_run(db, "w", run_id=1), "bad config", 1.0, permanent=True)
+    fail_run(db, claim_one(db, "w", run_id=1), "bad config", 1.0, permanent=True)
     assert [a.outcome for a in _attempts(db, 1)] == ["failed"]
-    stale = claim_run(db, "w1", run_id=2, lease_seconds=0.2)
+    stale = claim_one(db, "w1", run_id=2, lease_seconds=0.2)
     time.sleep(0.3)
-    assert claim_run(db, "w2") is None  # reclaims run 2 (attempts used up: failed)
+    assert claim_one(db, "w2") is None  # reclaims run 2 (attempts used up: failed)
     (lost,) = _attempts(db, 2)
     assert (lost.outcome, lost.wall_time_s, lost.device_time_s) == ("lost", None, None)
     assert lost.ended_at is not None and lost.env_steps_end == 0
@@ -274,11 +280,44 @@ def test_a_failed_run_and_an_expired_lease_close_their_attempts(db):
 
 def test_stored_errors_never_hold_the_database_password(db):
     enqueue_grid(db, tiny_grid(seeds="[0]"))
-    lease = claim_run(db, "w")
+    lease = claim_one(db, "w")
     real_url = db.engine.url.render_as_string(hide_password=False)
     fail_run(db, lease, f"OperationalError: cannot reach {real_url}", 0.0)
     assert _run(db, 1).error.endswith(f"cannot reach {db.url}")
     assert db.engine.url.password is None or db.engine.url.password not in _run(db, 1).error
+
+
+def test_a_batch_claim_takes_queued_runs_of_the_leads_batch_key_and_scope(db):
+    """Runs 1 mappo seed 0, 2 tasrp seed 0 (grid `a`); 3, 4 mappo seeds 1, 2 (grid `b`,
+    whose seed 0 is run 1); 5 mappo noisy; 6 tasrp-no-cost; 7 happo."""
+    enqueue_grid(db, tiny_grid(name="a", algorithms="[mappo, tasrp]", seeds="[0]"))
+    enqueue_grid(db, tiny_grid(name="b", seeds="[0, 1, 2]"))
+    enqueue_grid(db, tiny_grid(name="c", noise="[noisy]", seeds="[0]"))
+    enqueue_grid(db, tiny_grid(name="d", algorithms="[tasrp-no-cost, happo]", seeds="[0]"))
+    enqueue_grid(db, tiny_grid(name="e", seeds="[0]", num_envs=8))  # 8: another key
+    assert [i for i, _ in queued_runs(db)] == [1, 2, 3, 4, 5, 6, 7, 8]
+    assert [i for i, _ in queued_runs(db, like=1)] == [2, 3, 4, 5, 6, 7]  # pre-filter: budget
+    assert claim_one(db, "w-other", run_id=3) is not None  # another worker got seed 1 first
+    ids = lambda leases: [lease.run_id for lease in leases]  # noqa: E731
+    assert ids(claim_batch(db, "w", 5, experiment=experiment_id(db, "b"))) == [1, 4]
+    assert _run(db, 4).worker_id == "w" and _run(db, 2).status == "queued"
+    assert ids(claim_batch(db, "w", 5)) == [2, 6]  # the TASRP family: one key
+    assert ids(claim_batch(db, "w", lambda lead_json: 5)) == [5]  # mappo noisy: none left
+    assert ids(claim_batch(db, "w", 5)) == [7]
+    assert ids(claim_batch(db, "w", 5)) == [8]
+    assert claim_batch(db, "w", 3) == []
+    with pytest.raises(ValueError, match="size must be >= 1"):
+        claim_batch(db, "w", 0)
+
+
+def test_same_batch_compares_batch_keys_of_stored_configs(db):
+    enqueue_grid(db, tiny_grid(algorithms="[mappo, tasrp, tasrp-no-gate]", noise="[clean, noisy]"))
+    configs = {(r.algorithm, r.noise, r.seed): r.config_json for r in _runs(db)}
+    mappo, tasrp = configs[("mappo", "clean", 0)], configs[("tasrp", "clean", 0)]
+    assert same_batch(mappo, configs[("mappo", "noisy", 1)])  # seed and noise are traced
+    assert same_batch(tasrp, configs[("tasrp-no-gate", "noisy", 1)])  # so are the switches
+    assert not same_batch(mappo, tasrp)
+    assert not same_batch(mappo, "{not json") and not same_batch("{}", mappo)
 
 
 def _claim_until_empty(target: str, worker: str, start, results) -> None:
@@ -286,7 +325,7 @@ def _claim_until_empty(target: str, worker: str, start, results) -> None:
     database = open_database(target)
     start.wait()
     claimed = []
-    while (lease := claim_run(database, worker, lease_seconds=60)) is not None:
+    while (lease := claim_one(database, worker, lease_seconds=60)) is not None:
         claimed.append(lease.run_id)
         complete_run(database, lease, 0.0)
     database.close()
@@ -311,31 +350,37 @@ def _race(claimer, db_target: str, processes: int = 4) -> dict:
     return claimed
 
 
-def _claim_groups_until_empty(target: str, worker: str, start, results) -> None:
-    """A worker process claiming seed groups of three until nothing is left."""
-    from tasrp.platform.worker import same_program
-
+def _claim_batches_until_empty(target: str, worker: str, start, results) -> None:
+    """A worker process claiming run batches of six until nothing is left."""
     database = open_database(target)
     start.wait()
-    groups = []
-    while leases := claim_group(database, worker, 3, same_program, lease_seconds=60):
-        groups.append([lease.run_id for lease in leases])
+    batches = []
+    while leases := claim_batch(database, worker, 6, lease_seconds=60):
+        batches.append([lease.run_id for lease in leases])
         for lease in leases:
             complete_run(database, lease, 0.0)
     database.close()
-    results.put((worker, groups))
+    results.put((worker, batches))
 
 
-def test_four_processes_starting_together_never_split_a_seed_group(db, db_target):
-    algorithms = "[mappo, happo, hatrpo, macpo, tasrp]"
+def test_four_processes_starting_together_claim_whole_batches_of_one_key(db, db_target):
+    """MAPPO and HAPPO clean and noisy x 3 seeds: one batch key each (6 runs); TASRP and
+    an ablation, clean and noisy: one key (12 runs). Every claim is 6 runs of one key, and
+    no run is claimed twice."""
+    from tasrp.config import batch_key, config_from_json
+
+    algorithms = "[mappo, happo, tasrp, tasrp-no-cost]"
     enqueue_grid(db, tiny_grid(algorithms=algorithms, noise="[clean, noisy]", seeds="[0, 1, 2]"))
     with db.session(write=False) as session:
-        rows = session.execute(select(Run.id, Run.algorithm, Run.noise)).all()
-    cell = {run_id: (algorithm, noise) for run_id, algorithm, noise in rows}
-    claimed = _race(_claim_groups_until_empty, db_target)
-    groups = [group for worker_groups in claimed.values() for group in worker_groups]
-    assert len(groups) == 10 and sorted(i for g in groups for i in g) == sorted(cell)
-    assert all(len(group) == 3 and len({cell[i] for i in group}) == 1 for group in groups)
+        rows = session.execute(select(Run.id, Run.config_json)).all()
+    key = {run_id: batch_key(config_from_json(config)) for run_id, config in rows}
+    assert len(set(key.values())) == 3
+    claimed = _race(_claim_batches_until_empty, db_target)
+    batches = [batch for worker_batches in claimed.values() for batch in worker_batches]
+    every = [run_id for batch in batches for run_id in batch]
+    assert len(every) == len(key) == 24 and sorted(every) == sorted(key)
+    assert len(batches) == 4
+    assert all(len(batch) == 6 and len({key[i] for i in batch}) == 1 for batch in batches)
 
 
 def test_four_processes_never_claim_one_run_twice(db, db_target):

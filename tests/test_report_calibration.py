@@ -10,13 +10,14 @@ import math
 import matplotlib.image
 import pandas as pd
 import pytest
+from dbfixtures import claim_one
 from entrypoint import run_tasrp
 from reportdb import ALL_SCENARIOS, build_fixture_database, parse_markdown_table
 from sqlalchemy import select
 
 from tasrp.contract import EvaluationRow
 from tasrp.platform.grid import parse_grid
-from tasrp.platform.queue import claim_run, complete_run, enqueue_grid
+from tasrp.platform.queue import complete_run, enqueue_grid
 from tasrp.platform.results import write_curves, write_evaluations
 from tasrp.report import build
 from tasrp.report import calibration as cal
@@ -84,7 +85,7 @@ def database(tmp_path_factory):
         for run_id, algorithm, config_json in queued:
             if json.loads(config_json)["eval"]["protocol"] != "validation":
                 continue
-            lease = claim_run(db, "fixture-worker", run_id=run_id)
+            lease = claim_one(db, "fixture-worker", run_id=run_id)
             write_curves(db, lease, [
                 (step, metric, value)
                 for metric, values in CURVES[algorithm].items()

@@ -7,11 +7,11 @@ import math
 
 import numpy as np
 import pytest
-from dbfixtures import tiny_grid
+from dbfixtures import claim_one, tiny_grid
 from sqlalchemy import select
 
 from tasrp.contract import EvaluationRow, LeaseLost
-from tasrp.platform.queue import claim_run, enqueue_grid
+from tasrp.platform.queue import enqueue_grid
 from tasrp.platform.results import (
     missing_evaluations,
     row_counts,
@@ -42,7 +42,7 @@ def _round(scenario: str, index: int, success: float = 0.5, instances: int = 8) 
 @pytest.fixture
 def lease(db):
     enqueue_grid(db, tiny_grid(seeds="[0]"))
-    return claim_run(db, "w", lease_seconds=30)
+    return claim_one(db, "w", lease_seconds=30)
 
 
 def test_rewriting_curves_replaces_instead_of_duplicating(db, lease):

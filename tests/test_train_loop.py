@@ -130,20 +130,20 @@ def test_the_next_step_recomputes_all_physics_a_checkpoint_drops(trainer):
 
 def test_vmapped_seeds_equal_the_seeds_run_one_by_one(trainer):
     keys = jnp.stack([seed_key(11), seed_key(12)])
-    batch, metrics = trainer.run_chunk_seeds(trainer.init_seeds(keys), 2)
+    batch, metrics = trainer.run_chunk_batch(trainer.init_batch([trainer.config] * 2, keys), 2)
     assert metrics["learner"]["actor_loss"].shape == (2, 2)
-    for index, state in enumerate(Trainer.seed_states(batch)):
+    for index, state in enumerate(Trainer.member_states(batch)):
         single, single_metrics = trainer.run_chunk(trainer.init(keys[index]), 2)
         for got, want in zip(
             jax.tree_util.tree_leaves(state), jax.tree_util.tree_leaves(single), strict=True
         ):
             np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=2e-5, atol=2e-6)
         np.testing.assert_allclose(
-            Trainer.seed_metrics(metrics, index)["learner"]["value_loss"],
+            trainer.member_metrics(metrics, index, trainer.config)["learner"]["value_loss"],
             single_metrics["learner"]["value_loss"],
             rtol=1e-4,
         )
-    restacked = Trainer.stack_seeds(Trainer.seed_states(batch))
+    restacked = Trainer.stack_members(Trainer.member_states(batch))
     assert leaves_equal(restacked, batch)
 
 
@@ -167,10 +167,10 @@ def test_nan_stops_training_naming_the_iteration_and_quantity(trainer):
     assert "actor_params" in error.quantities and "actor_loss" in error.quantities
     assert "iteration 2" in str(error) and "actor_params" in str(error)
     keys = jnp.stack([seed_key(6), seed_key(7)])
-    batch, _ = trainer.run_chunk_seeds(trainer.init_seeds(keys), 2)
-    states = Trainer.seed_states(batch)
+    batch, _ = trainer.run_chunk_batch(trainer.init_batch([trainer.config] * 2, keys), 2)
+    states = Trainer.member_states(batch)
     with pytest.raises(TrainingDivergedError) as raised:
-        trainer.run_chunk_seeds(Trainer.stack_seeds([states[0], poison(states[1])]), 2)
+        trainer.run_chunk_batch(Trainer.stack_members([states[0], poison(states[1])]), 2)
     assert raised.value.seed_index == 1 and raised.value.iteration == 2
 
 

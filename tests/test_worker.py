@@ -1,7 +1,8 @@
 """Worker loop, job context, lease keeping, local-worker placement, provenance.
 
-No training job runs here: the callables passed as `execute` only raise, stop or inspect
-the context, to drive the worker's outcome handling. Runs end to end with the real job
+No training job runs here: the callables passed as `execute_batch` only raise, stop or
+inspect the contexts, to drive the worker's outcome handling (`one_by_one` makes a batch
+job of a single-run fake). Runs end to end with the real job
 are in tests that need `tasrp.training.job`.
 """
 
@@ -16,7 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
-from dbfixtures import tiny_grid
+from dbfixtures import claim_one, tiny_grid
 from entrypoint import ROOT
 from sqlalchemy import select, update
 
@@ -29,13 +30,13 @@ from tasrp.platform.executors import (
     workers_per_device,
 )
 from tasrp.platform.provenance import capture, git_state, package_versions
-from tasrp.platform.queue import claim_group, claim_run, enqueue_grid, experiment_id, queued_runs
+from tasrp.platform.queue import enqueue_grid
 from tasrp.platform.worker import (
     DatabaseJobContext,
     WorkerOptions,
+    batch_limit,
     install_stop_signals,
     run_worker,
-    same_program,
 )
 from tasrp.store.schema import Run
 
@@ -43,6 +44,26 @@ from tasrp.store.schema import Run
 def _run(db, run_id: int = 1) -> Run:
     with db.session(write=False) as session:
         return session.get(Run, run_id)
+
+
+def one_by_one(execute):
+    """A batch job running the single-run fake `execute(config, ctx)` for each member."""
+
+    def run(configs, contexts, on_outcome=None):
+        outcomes = []
+        for config, ctx in zip(configs, contexts, strict=True):
+            try:
+                execute(config, ctx)
+            except Exception as err:
+                outcomes.append(err)
+            else:
+                outcomes.append(None)
+        return outcomes
+
+    return run
+
+
+RETURNS = one_by_one(lambda config, ctx: None)  # a job that returns at once, writing nothing
 
 
 def _options(db_target: str, tmp_path: Path, **kw) -> WorkerOptions:
@@ -60,7 +81,7 @@ def test_a_failing_job_is_retried_then_failed_with_its_traceback(db, db_target, 
         calls.append(config.seed)
         raise RuntimeError("simulated crash in the job")
 
-    summary = run_worker(_options(db_target, tmp_path), execute=broken)
+    summary = run_worker(_options(db_target, tmp_path), execute_batch=one_by_one(broken))
     assert calls == [0, 0]
     assert (summary.retried, summary.failed, summary.done) == ([1], [1], [])
     run = _run(db)
@@ -71,7 +92,7 @@ def test_a_failing_job_is_retried_then_failed_with_its_traceback(db, db_target, 
 
 def test_a_job_that_writes_no_evaluations_is_not_marked_done(db, db_target, tmp_path):
     enqueue_grid(db, tiny_grid(seeds="[0]", max_attempts=1))
-    summary = run_worker(_options(db_target, tmp_path), execute=lambda config, ctx: None)
+    summary = run_worker(_options(db_target, tmp_path), execute_batch=RETURNS)
     assert summary.failed == [1]
     run = _run(db)
     assert run.status == "failed"
@@ -87,7 +108,9 @@ def test_a_stopped_job_goes_back_to_the_queue_without_using_an_attempt(db, db_ta
         assert ctx.should_stop()
         raise JobStopped
 
-    summary = run_worker(_options(db_target, tmp_path), execute=stops, stop_requested=stop)
+    summary = run_worker(
+        _options(db_target, tmp_path), execute_batch=one_by_one(stops), stop_requested=stop
+    )
     assert summary.released == [1]
     assert [(r.status, r.attempts) for r in (_run(db, 1), _run(db, 2))] == [
         ("queued", 0), ("queued", 0)
@@ -104,7 +127,7 @@ def test_the_context_gives_a_per_run_checkpoint_dir_and_the_run_config(db, db_ta
         ctx.report_progress(384, 1152, 250.0)
         raise JobStopped
 
-    run_worker(_options(db_target, tmp_path, max_runs=1), execute=inspect)
+    run_worker(_options(db_target, tmp_path, max_runs=1), execute_batch=one_by_one(inspect))
     config_hash = _run(db).config_hash
     assert seen == {"seed": 3, "dir": tmp_path / "ckpt" / config_hash, "protocol": True}
     assert seen["dir"].is_dir()
@@ -120,7 +143,8 @@ def test_a_run_taken_away_mid_job_is_left_to_its_new_owner(db, db_target, tmp_pa
         assert not ctx.should_stop()
         ctx.heartbeat()
 
-    summary = run_worker(_options(db_target, tmp_path, max_runs=1), execute=loses_lease)
+    options = _options(db_target, tmp_path, max_runs=1)
+    summary = run_worker(options, execute_batch=one_by_one(loses_lease))
     assert summary.lost == [1]
     run = _run(db)
     assert (run.status, run.worker_id, run.attempts, run.error) == ("running", "w-other", 2, None)
@@ -128,7 +152,7 @@ def test_a_run_taken_away_mid_job_is_left_to_its_new_owner(db, db_target, tmp_pa
 
 def test_writes_through_a_lost_context_raise_lease_lost(db, tmp_path):
     enqueue_grid(db, tiny_grid(seeds="[0]"))
-    lease = claim_run(db, "w")
+    lease = claim_one(db, "w")
     lost = threading.Event()
     ctx = DatabaseJobContext(db, lease, tmp_path, 30.0, threading.Event(), lost)
     ctx.write_curves([(384, "loss", 1.0)])
@@ -147,11 +171,12 @@ def test_the_lease_is_kept_alive_while_a_long_job_runs(db, db_target, tmp_path):
     def long_job(config, ctx):
         first = _run(db).lease_expires_at
         time.sleep(2.0)  # 2.5 lease lengths: only the heartbeat thread keeps it
-        observed["other"] = claim_run(db, "w-other", lease_seconds=30)
+        observed["other"] = claim_one(db, "w-other", lease_seconds=30)
         observed["extended"] = _run(db).lease_expires_at - first
         raise JobStopped
 
-    run_worker(_options(db_target, tmp_path, max_runs=1, lease_seconds=0.8), execute=long_job)
+    options = _options(db_target, tmp_path, max_runs=1, lease_seconds=0.8)
+    run_worker(options, execute_batch=one_by_one(long_job))
     assert observed["other"] is None
     assert observed["extended"] > 1.0
 
@@ -160,25 +185,25 @@ def test_the_worker_waits_for_a_running_run_and_takes_it_when_its_lease_expires(
     db, db_target, tmp_path
 ):
     enqueue_grid(db, tiny_grid(seeds="[0]", max_attempts=2))
-    claim_run(db, "w-dead", lease_seconds=0.5)  # a worker that will never heartbeat
+    claim_one(db, "w-dead", lease_seconds=0.5)  # a worker that will never heartbeat
 
     def broken(config, ctx):
         raise RuntimeError("boom")
 
-    summary = run_worker(_options(db_target, tmp_path), execute=broken)
+    summary = run_worker(_options(db_target, tmp_path), execute_batch=one_by_one(broken))
     assert summary.failed == [1]  # attempt 2 was this worker's
     assert _run(db).attempts == 2
 
 
 def test_a_worker_with_nothing_to_do_leaves_at_once(db, db_target, tmp_path):
     started = time.monotonic()
-    summary = run_worker(_options(db_target, tmp_path), execute=lambda c, x: None)
+    summary = run_worker(_options(db_target, tmp_path), execute_batch=RETURNS)
     assert summary.handled == 0 and time.monotonic() - started < 5
 
 
 def test_an_unknown_experiment_is_a_key_error(db, db_target, tmp_path):
     with pytest.raises(KeyError):
-        run_worker(_options(db_target, tmp_path, experiment="nope"), execute=lambda c, x: None)
+        run_worker(_options(db_target, tmp_path, experiment="nope"), execute_batch=RETURNS)
 
 
 def test_stop_signals_set_the_stop_flag():
@@ -278,7 +303,7 @@ def test_device_is_read_from_jax():
 
 def test_provenance_is_stored_on_the_run(db, db_target, tmp_path):
     enqueue_grid(db, tiny_grid(seeds="[0]"))
-    run_worker(_options(db_target, tmp_path, max_runs=1), execute=lambda c, x: None)
+    run_worker(_options(db_target, tmp_path, max_runs=1), execute_batch=RETURNS)
     with db.session(write=False) as session:
         commit, versions, python = session.execute(
             select(Run.git_commit, Run.package_versions, Run.python_version)
@@ -287,7 +312,8 @@ def test_provenance_is_stored_on_the_run(db, db_target, tmp_path):
     assert "sqlalchemy" in versions and python == ".".join(map(str, sys.version_info[:3]))
 
 
-# Seed groups: `execute_group` fakes that write every evaluation round (or fail, or stop).
+# Batches of several runs: `execute_batch` fakes that write every evaluation round (or fail,
+# or stop).
 
 
 def _complete(config, ctx) -> None:
@@ -301,15 +327,15 @@ def _complete(config, ctx) -> None:
     ])
 
 
-def _seed_groups_fixture(db) -> None:
+def _batches_fixture(db) -> None:
     """Runs 1 mappo seed 0, 2 tasrp seed 0 (grid `a`), 3 and 4 mappo seeds 1, 2 (grid `b`,
-    whose seed 0 is run 1): three seeds of one config, not contiguous, and another algorithm."""
+    whose seed 0 is run 1): three runs of one batch key, not contiguous, and another key."""
     enqueue_grid(db, tiny_grid(name="a", algorithms="[mappo, tasrp]", seeds="[0]"))
     enqueue_grid(db, tiny_grid(name="b", seeds="[0, 1, 2]"))
 
 
-def test_a_seed_group_trains_the_seeds_of_one_config_in_one_call(db, db_target, tmp_path):
-    _seed_groups_fixture(db)
+def test_a_batch_trains_the_runs_of_one_batch_key_in_one_call(db, db_target, tmp_path):
+    _batches_fixture(db)
     calls = []
 
     def group(configs, contexts, on_outcome=None):
@@ -321,7 +347,7 @@ def test_a_seed_group_trains_the_seeds_of_one_config_in_one_call(db, db_target, 
             _complete(config, ctx)
         return [None] * len(configs)
 
-    summary = run_worker(_options(db_target, tmp_path, seed_group=3), execute_group=group)
+    summary = run_worker(_options(db_target, tmp_path, batch=3), execute_batch=group)
     assert calls == [[(1, "mappo", 0), (3, "mappo", 1), (4, "mappo", 2)], [(2, "tasrp", 0)]]
     assert sorted(summary.done) == [1, 2, 3, 4] and summary.handled == 4
     runs = [_run(db, i) for i in (1, 2, 3, 4)]
@@ -329,10 +355,10 @@ def test_a_seed_group_trains_the_seeds_of_one_config_in_one_call(db, db_target, 
     assert all(r.git_commit == capture(with_device=False).git_commit for r in runs)
 
 
-def test_a_group_members_device_time_is_the_wall_time_over_the_runs_sharing_the_device(
+def test_a_members_device_time_is_the_wall_time_over_the_runs_sharing_the_device(
     db, db_target, tmp_path
 ):
-    _seed_groups_fixture(db)
+    _batches_fixture(db)
 
     def group(configs, contexts, on_outcome=None):
         time.sleep(0.05)  # a measurable wall time
@@ -340,16 +366,16 @@ def test_a_group_members_device_time_is_the_wall_time_over_the_runs_sharing_the_
             _complete(config, ctx)
         return [None] * len(configs)
 
-    options = _options(db_target, tmp_path, seed_group=3, device_workers=2, max_runs=3)
-    run_worker(options, execute_group=group)
-    for run in (_run(db, i) for i in (1, 3, 4)):  # one group of three, two workers on the card
+    options = _options(db_target, tmp_path, batch=3, device_workers=2, max_runs=3)
+    run_worker(options, execute_batch=group)
+    for run in (_run(db, i) for i in (1, 3, 4)):  # one batch of three, two workers on the card
         assert run.wall_time_s >= 0.05
         assert run.device_time_s == pytest.approx(run.wall_time_s / 6)
     with pytest.raises(ValueError, match="device_workers"):
-        run_worker(_options(db_target, tmp_path, device_workers=0), execute=lambda c, x: None)
+        run_worker(_options(db_target, tmp_path, device_workers=0), execute_batch=RETURNS)
 
 
-def test_seed_groups_stay_within_size_and_max_runs(db, db_target, tmp_path):
+def test_batches_stay_within_size_and_max_runs(db, db_target, tmp_path):
     enqueue_grid(db, tiny_grid(seeds="[0, 1, 2, 3, 4]"))
     sizes = []
 
@@ -359,13 +385,13 @@ def test_seed_groups_stay_within_size_and_max_runs(db, db_target, tmp_path):
             _complete(config, ctx)
         return [None] * len(configs)
 
-    options = _options(db_target, tmp_path, seed_group=2, max_runs=3)
-    summary = run_worker(options, execute_group=group)
+    options = _options(db_target, tmp_path, batch=2, max_runs=3)
+    summary = run_worker(options, execute_batch=group)
     assert sizes == [[0, 1], [2]] and summary.done == [1, 2, 3]
     assert _run(db, 4).status == "queued"
 
 
-def test_each_member_of_a_seed_group_gets_its_own_outcome(db, db_target, tmp_path):
+def test_each_member_of_a_batch_gets_its_own_outcome(db, db_target, tmp_path):
     enqueue_grid(db, tiny_grid(seeds="[0, 1, 2]", max_attempts=2))
     calls = []
 
@@ -380,7 +406,7 @@ def test_each_member_of_a_seed_group_gets_its_own_outcome(db, db_target, tmp_pat
                 outcomes.append(None)
         return outcomes
 
-    summary = run_worker(_options(db_target, tmp_path, seed_group=3), execute_group=group)
+    summary = run_worker(_options(db_target, tmp_path, batch=3), execute_batch=group)
     assert calls == [[0, 1, 2], [1]]  # the retry of seed 1 alone (nothing else queued)
     assert (summary.done, summary.retried, summary.failed) == ([1, 3], [2], [2])
     assert [(r.status, r.attempts) for r in (_run(db, 1), _run(db, 2), _run(db, 3))] == [
@@ -389,7 +415,7 @@ def test_each_member_of_a_seed_group_gets_its_own_outcome(db, db_target, tmp_pat
     assert _run(db, 2).error.startswith("attempt 2: RuntimeError: seed 1 broke")
 
 
-def test_a_stopped_seed_group_goes_back_to_the_queue_without_using_attempts(
+def test_a_stopped_batch_goes_back_to_the_queue_without_using_attempts(
     db, db_target, tmp_path
 ):
     enqueue_grid(db, tiny_grid(seeds="[0, 1, 2]", max_attempts=1))
@@ -401,7 +427,7 @@ def test_a_stopped_seed_group_goes_back_to_the_queue_without_using_attempts(
         return [JobStopped("stopped")] * len(configs)
 
     summary = run_worker(
-        _options(db_target, tmp_path, seed_group=3), execute_group=stops, stop_requested=stop
+        _options(db_target, tmp_path, batch=3), execute_batch=stops, stop_requested=stop
     )
     assert summary.released == [1, 2, 3]
     assert [(r.status, r.attempts) for r in (_run(db, i) for i in (1, 2, 3))] == [
@@ -410,14 +436,14 @@ def test_a_stopped_seed_group_goes_back_to_the_queue_without_using_attempts(
 
 
 def test_outcomes_reported_early_are_recorded_at_once(db, db_target, tmp_path):
-    """A partner execute_group leaves out (its checkpoint at another iteration: JobStopped)
+    """A partner execute_batch leaves out (its checkpoint at another iteration: JobStopped)
     is back in the queue, attempt not counted, before the others train; a member evaluated
     first is done before the next one is."""
     enqueue_grid(db, tiny_grid(seeds="[0, 1, 2]", max_attempts=1))
     seen = []
 
     def group(configs, contexts, on_outcome=None):
-        on_outcome(1, JobStopped("checkpoint at iteration 2, its seed group's lead at 0"))
+        on_outcome(1, JobStopped("checkpoint at iteration 2, its batch's lead at 0"))
         seen.append([(r.status, r.attempts) for r in (_run(db, i) for i in (1, 2, 3))])
         _complete(configs[0], contexts[0])
         on_outcome(0, None)
@@ -426,8 +452,8 @@ def test_outcomes_reported_early_are_recorded_at_once(db, db_target, tmp_path):
         _complete(configs[2], contexts[2])
         return [None, JobStopped("again"), None]
 
-    summary = run_worker(_options(db_target, tmp_path, seed_group=3, max_runs=3),
-                         execute_group=group)
+    summary = run_worker(_options(db_target, tmp_path, batch=3, max_runs=3),
+                         execute_batch=group)
     assert seen == [[("running", 1), ("queued", 0), ("running", 1)],
                     ["done", "queued", "running"]]
     assert (sorted(summary.done), summary.released) == ([1, 3], [2])
@@ -436,17 +462,17 @@ def test_outcomes_reported_early_are_recorded_at_once(db, db_target, tmp_path):
     ]
 
 
-def test_a_group_that_raises_fails_every_member_and_a_lost_member_is_left(
+def test_a_batch_that_raises_fails_every_member_and_a_lost_member_is_left(
     db, db_target, tmp_path
 ):
     enqueue_grid(db, tiny_grid(seeds="[0, 1]", max_attempts=1))
 
     def raises(configs, contexts, on_outcome=None):
-        raise RuntimeError("the whole group broke")
+        raise RuntimeError("the whole batch broke")
 
-    summary = run_worker(_options(db_target, tmp_path, seed_group=2), execute_group=raises)
+    summary = run_worker(_options(db_target, tmp_path, batch=2), execute_batch=raises)
     assert summary.failed == [1, 2]
-    assert all("the whole group broke" in _run(db, i).error for i in (1, 2))
+    assert all("the whole batch broke" in _run(db, i).error for i in (1, 2))
 
     enqueue_grid(db, tiny_grid(name="again", seeds="[5, 6]"))
 
@@ -459,41 +485,13 @@ def test_a_group_that_raises_fails_every_member_and_a_lost_member_is_left(
             contexts[1].heartbeat()
         return [None, LeaseLost("taken")]
 
-    options = _options(db_target, tmp_path, seed_group=2, experiment="again", max_runs=2)
-    summary = run_worker(options, execute_group=loses_second)
+    options = _options(db_target, tmp_path, batch=2, experiment="again", max_runs=2)
+    summary = run_worker(options, execute_batch=loses_second)
     assert (summary.done, summary.lost) == ([3], [4])
     assert (_run(db, 4).status, _run(db, 4).worker_id) == ("running", "w-other")
 
 
-def test_a_group_claim_takes_queued_runs_of_the_same_program_and_scope(db, tmp_path):
-    _seed_groups_fixture(db)
-    enqueue_grid(db, tiny_grid(name="c", noise="[noisy]", seeds="[0]"))  # run 5
-    scope_b = experiment_id(db, "b")
-    assert [i for i, _ in queued_runs(db)] == [1, 2, 3, 4, 5]
-    assert [i for i, _ in queued_runs(db, like=1)] == [3, 4]  # pre-filter: same cell
-    assert [i for i, _ in queued_runs(db, experiment=experiment_id(db, "a"), like=1)] == []
-    taken = claim_run(db, "w-other", run_id=3)  # another worker got seed 1 first
-    assert taken is not None
-    group = claim_group(db, "w-test", 5, same_program, experiment=scope_b)
-    assert [lease.run_id for lease in group] == [1, 4]  # run 1 (also in grid b) leads
-    assert _run(db, 4).worker_id == "w-test" and _run(db, 2).status == "queued"
-    assert [lease.run_id for lease in claim_group(db, "w-test", 1, same_program)] == [2]
-    nothing_matches = claim_group(db, "w-test", 3, lambda lead, other: False)
-    assert [lease.run_id for lease in nothing_matches] == [5]
-    assert claim_group(db, "w-test", 3, same_program) == []
-    with pytest.raises(ValueError, match="size must be >= 1"):
-        claim_group(db, "w-test", 0, same_program)
-
-
-def test_same_program_ignores_seed_and_protocol_but_not_the_algorithm(db):
-    _seed_groups_fixture(db)
-    configs = dict(queued_runs(db))
-    assert same_program(configs[1], configs[3]) and same_program(configs[3], configs[4])
-    assert not same_program(configs[1], configs[2])  # mappo and tasrp
-    assert not same_program(configs[1], "{not json") and not same_program("{}", configs[1])
-
-
-def test_local_workers_are_started_with_the_seed_group(monkeypatch, tmp_path):
+def test_local_workers_are_started_with_the_batch_size(monkeypatch, tmp_path):
     started = []
 
     class FakePopen:
@@ -503,15 +501,47 @@ def test_local_workers_are_started_with_the_seed_group(monkeypatch, tmp_path):
     monkeypatch.setattr("tasrp.platform.executors.subprocess.Popen", FakePopen)
     workers = start_local_workers(
         "sqlite:///secret.db", 2, experiment="e", checkpoints=tmp_path, lease_seconds=30.0,
-        log_dir=tmp_path / "logs", gpus=[], seed_group=3,
+        log_dir=tmp_path / "logs", gpus=[], batch=3,
     )
     for worker in workers:
         worker.close()
-    assert [command[command.index("--seed-group") + 1] for command, _ in started] == ["3", "3"]
+    assert [command[command.index("--batch") + 1] for command, _ in started] == ["3", "3"]
     assert [command[command.index("--device-workers") + 1] for command, _ in started] == ["2", "2"]
     assert all(env["TASRP_DB"] == "sqlite:///secret.db" for _, env in started)
 
 
-def test_a_seed_group_below_one_is_refused(db, db_target, tmp_path):
-    with pytest.raises(ValueError, match="seed_group"):
-        run_worker(_options(db_target, tmp_path, seed_group=0), execute=lambda c, x: None)
+def test_a_batch_below_one_is_refused_and_auto_is_one_on_the_cpu(db, db_target, tmp_path):
+    for bad in (0, -1, "x", True):
+        with pytest.raises(ValueError, match="batch must be"):
+            run_worker(_options(db_target, tmp_path, batch=bad), execute_batch=RETURNS)
+    assert batch_limit(_options(db_target, tmp_path, batch=4, run_id=2)) == 1
+    enqueue_grid(db, tiny_grid(seeds="[0, 1, 2]"))
+    sizes = []
+
+    def batch(configs, contexts, on_outcome=None):
+        sizes.append(len(configs))
+        return [JobStopped("stopped")] * len(configs)
+
+    run_worker(_options(db_target, tmp_path, batch="auto", max_runs=3), execute_batch=batch)
+    assert sizes == [1, 1, 1]  # the CPU
+
+
+def test_auto_batch_fills_the_gpus_free_memory_up_to_21(monkeypatch):
+    from tasrp.config import make_run_config
+    from tasrp.platform import batch_size
+
+    class Device:
+        def __init__(self, platform, stats):
+            self.platform, self.stats = platform, stats
+
+        def memory_stats(self):
+            return self.stats
+
+    monkeypatch.setattr(batch_size, "run_memory_estimate", lambda config: 100)
+    config = make_run_config("tasrp")
+    gpu = lambda free: Device("gpu", {"bytes_limit": 1000 + free, "bytes_in_use": 1000})  # noqa: E731
+    assert batch_size.auto_batch_size(config, gpu(1050)) == 10
+    assert batch_size.auto_batch_size(config, gpu(10**9)) == 21
+    assert batch_size.auto_batch_size(config, gpu(50)) == 1  # one run is always tried
+    assert batch_size.auto_batch_size(config, Device("gpu", None)) == 1  # no statistics
+    assert batch_size.auto_batch_size(config, Device("cpu", {"bytes_limit": 10**12})) == 1

@@ -68,11 +68,25 @@ LeaseOption = Annotated[
     float,
     typer.Option(min=1.0, help="Lease length in seconds; a worker renews it every quarter."),
 ]
-SEED_GROUP_HELP = (
-    "Train up to N queued runs that differ only in seed as one vmapped program (a seed "
-    "group; each run keeps its own checkpoint, results and outcome). Helps small env counts "
-    "on a big GPU, e.g. --seed-group 3 for the paper's 3 seeds at 1,024 envs."
+BATCH_HELP = (
+    "Train up to N queued runs of one batch key (configs that differ only in seed, "
+    "observation noise or TASRP's ablation switches) as one vmapped program, each run keeping "
+    "its own checkpoint, results and outcome; 'auto': 1 on the CPU, on a GPU as many as its "
+    "free memory holds, at most 21 (docs/platform.md \"Run batches\"). Helps small env counts "
+    "on a big GPU, e.g. --batch 21 for the paper's TASRP family at 1,024 envs."
 )
+BatchOption = Annotated[str, typer.Option("--batch", metavar="N|auto", help=BATCH_HELP)]
+
+
+def parse_batch(value: str) -> int | str:
+    """A `--batch` value: a whole number >= 1 or 'auto'; anything else exits with
+    EXIT_BAD_INPUT and a one-line error (before any database is opened)."""
+    text = value.strip().lower()
+    if text == "auto":
+        return text
+    if not (text.isascii() and text.isdigit()) or int(text) < 1:
+        fail(f"--batch must be a whole number >= 1 or 'auto', got {value!r}", EXIT_BAD_INPUT)
+    return int(text)
 
 
 def fail(message: str, code: int = EXIT_FAILED) -> NoReturn:

@@ -9,9 +9,10 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from tasrp.cli.common import (
+    BATCH_HELP,
     EXIT_BAD_INPUT,
     EXIT_FAILED,
-    SEED_GROUP_HELP,
+    BatchOption,
     CheckpointsOption,
     DbOption,
     Executor,
@@ -20,6 +21,7 @@ from tasrp.cli.common import (
     LeaseOption,
     fail,
     open_db,
+    parse_batch,
     print_json,
     rich_console,
     stdout_to_stderr,
@@ -50,13 +52,14 @@ def run(
     log_dir: Annotated[Path, typer.Option(help="Where local workers write their logs.")] = Path(
         "runs/logs"
     ),
-    seed_group: Annotated[
-        int,
+    batch: Annotated[
+        str,
         typer.Option(
-            min=1,
-            help=SEED_GROUP_HELP + " Local workers only: Ray tasks train one run each.",
+            "--batch",
+            metavar="N|auto",
+            help=BATCH_HELP + " Local workers only: Ray tasks train one run each.",
         ),
-    ] = 1,
+    ] = "1",
     max_cells: Annotated[
         int | None,
         typer.Option(
@@ -74,8 +77,9 @@ def run(
 
     Example: tasrp run experiments/smoke.yaml --workers 2
 
-    Example: tasrp run experiments/paper-main.yaml --seed-group 3
+    Example: tasrp run experiments/paper-ablation.yaml --batch auto
     """
+    batch_size = parse_batch(batch)
     with stdout_to_stderr():
         from tasrp.platform.grid import MAX_CELLS, GridSpecError, load_grid
         from tasrp.platform.queue import enqueue_grid, experiment_id, status_counts
@@ -108,7 +112,7 @@ def run(
         else:
             _run_local(
                 database, database_url(db), report.experiment, workers, checkpoints,
-                lease_seconds, log_dir, show_live=not as_json, seed_group=seed_group,
+                lease_seconds, log_dir, show_live=not as_json, batch=batch_size,
             )
     counts = status_counts(database, experiment_id(database, report.experiment))
     database.close()
@@ -130,7 +134,7 @@ def _run_local(
     lease_seconds: float,
     log_dir: Path,
     show_live: bool,
-    seed_group: int = 1,
+    batch: int | str = 1,
 ) -> None:
     import signal
 
@@ -140,7 +144,7 @@ def _run_local(
     count = workers or default_worker_count(gpus)
     started = start_local_workers(
         url, count, experiment=experiment, checkpoints=checkpoints,
-        lease_seconds=lease_seconds, log_dir=log_dir, gpus=gpus, seed_group=seed_group,
+        lease_seconds=lease_seconds, log_dir=log_dir, gpus=gpus, batch=batch,
     )
     if show_live:
         typer.echo(f"{count} worker(s), logs in {log_dir}/", err=True)
@@ -222,13 +226,13 @@ def worker(
     poll_seconds: Annotated[float, typer.Option(min=0.1, help="Polling interval.")] = 5.0,
     checkpoints: CheckpointsOption = Path("checkpoints"),
     lease_seconds: LeaseOption = 60.0,
-    seed_group: Annotated[int, typer.Option(min=1, help=SEED_GROUP_HELP)] = 1,
+    batch: BatchOption = "1",
     device_workers: Annotated[
         int,
         typer.Option(
             min=1,
             help="Workers sharing this one's device (its GPU, or the CPU without one): a run's "
-            "device time is its wall time over this times its seed group's size (Table 8). "
+            "device time is its wall time over this times its batch's size (Table 8). "
             "`tasrp run` sets it for the workers it starts.",
         ),
     ] = 1,
@@ -236,12 +240,13 @@ def worker(
 ) -> None:
     """Claim and execute queued runs until none is left (join from any shell or host).
 
-    SIGTERM or Ctrl-C: the current run (or seed group) checkpoints and goes back to the queue.
+    SIGTERM or Ctrl-C: the current batch checkpoints and goes back to the queue.
 
     Example: tasrp worker --db postgresql+psycopg://tasrp@db-host/tasrp --experiment paper-main
 
-    Example: tasrp worker --experiment paper-main --seed-group 3
+    Example: tasrp worker --experiment paper-main --batch auto
     """
+    batch_size = parse_batch(batch)
     import logging
     import threading
 
@@ -265,7 +270,7 @@ def worker(
         max_runs=max_runs,
         wait=wait,
         poll_seconds=poll_seconds,
-        seed_group=seed_group,
+        batch=batch_size,
         device_workers=device_workers,
     )
     stop = threading.Event()

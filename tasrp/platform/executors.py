@@ -92,10 +92,10 @@ def start_local_workers(
     lease_seconds: float,
     log_dir: Path,
     gpus: list[str] | None = None,
-    seed_group: int = 1,
+    batch: int | str = 1,
 ) -> list[LocalWorker]:
     """Start `count` `tasrp worker` subprocesses for one experiment, logging to `log_dir`
-    (each training seed groups of up to `seed_group` runs).
+    (each training run batches of up to `batch` runs, or 'auto').
 
     The database URL travels in the TASRP_DB environment variable, never on a command
     line, where `ps` would show a password.
@@ -116,7 +116,7 @@ def start_local_workers(
             "--experiment", experiment,
             "--checkpoints", str(checkpoints),
             "--lease-seconds", str(lease_seconds),
-            "--seed-group", str(seed_group),
+            "--batch", str(batch),
             "--device-workers", str(sharing[index]),
         ]
         process = subprocess.Popen(

@@ -6,13 +6,14 @@ in `attempts`, closed in the same transaction as the run's change when the attem
 with its outcome, time, env steps and the worker's provenance. A lease belongs to one
 (worker id, attempt) pair and expires `lease_seconds` after the last heartbeat, measured
 on the database's clock. Claiming reclaims expired leases and takes the oldest queued run
-(with `claim_group`, also its seed-group partners) in one transaction: `BEGIN IMMEDIATE`
+with the queued runs of its batch (`claim_batch`) in one transaction: `BEGIN IMMEDIATE`
 on SQLite (one writer at a time), `FOR UPDATE SKIP LOCKED` on PostgreSQL (concurrent
 claimers skip each other's rows).
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -21,6 +22,7 @@ from sqlalchemy import ColumnElement, delete, func, insert, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from tasrp.config import batch_key, config_from_json
 from tasrp.platform.lease import Lease, assert_owner, lost, owned
 from tasrp.store.clock import db_epoch
 from tasrp.store.database import Database
@@ -32,7 +34,7 @@ if TYPE_CHECKING:
 DEFAULT_LEASE_SECONDS = 60.0
 ERROR_TEXT_LIMIT = 20_000
 _QUEUE_RETRIES = 3  # concurrent queuing of one grid on PostgreSQL can collide on the hash
-_GROUP_CLAIM_LOCK = 0x7A5B  # the advisory lock key of seed-group claims on PostgreSQL
+_BATCH_CLAIM_LOCK = 0x7A5B  # the advisory lock key of batch claims on PostgreSQL
 
 
 @dataclass(frozen=True)
@@ -201,61 +203,66 @@ def _close_attempt(
     )
 
 
-def claim_run(
+@functools.lru_cache(maxsize=256)
+def _stored_batch_key(config_json: str) -> str:
+    return batch_key(config_from_json(config_json))
+
+
+def same_batch(lead_json: str, config_json: str) -> bool:
+    """Whether two stored configs train as one vmapped program (equal
+    `tasrp.config.batch_key`). A config this code cannot rebuild matches nothing; as a lead
+    it fails on its own."""
+    try:
+        return _stored_batch_key(lead_json) == _stored_batch_key(config_json)
+    except Exception:
+        return False
+
+
+def claim_batch(
     db: Database,
     worker_id: str,
+    size: int | Callable[[str], int],
     *,
     lease_seconds: float = DEFAULT_LEASE_SECONDS,
     experiment: int | None = None,
     run_id: int | None = None,
-) -> Lease | None:
-    """Atomically take the oldest queued run (of `experiment`, or run `run_id` itself).
-
-    Expired leases are reclaimed first, in the same transaction. Returns None when nothing
-    is claimable.
-    """
-    with db.session() as session:
-        reclaim_expired(session)
-        return _take(session, worker_id, lease_seconds, experiment, run_id)
-
-
-def claim_group(
-    db: Database,
-    worker_id: str,
-    size: int,
-    same_program: Callable[[str, str], bool],
-    *,
-    lease_seconds: float = DEFAULT_LEASE_SECONDS,
-    experiment: int | None = None,
 ) -> list[Lease]:
-    """Atomically take the oldest queued run (of `experiment`) and up to `size - 1` queued
-    runs of the same cell for which `same_program(lead config_json, config_json)` holds,
-    oldest first: a seed group, the lead first (empty when nothing is claimable).
+    """Atomically take the oldest queued run (of `experiment`, or run `run_id` itself) and
+    up to `size - 1` more queued runs of its batch (`same_batch` with it), oldest first: a
+    run batch, the lead first; empty when nothing is claimable. A single run is
+    `claim_batch(db, worker_id, 1)`.
 
-    One transaction, so two workers that start together never split a group between them:
-    SQLite's `BEGIN IMMEDIATE` serialises it; on PostgreSQL, where row locks alone would let
-    a second claimer take a lead's partner, group claims also hold one transaction-level
+    `size` may be a function of the lead's config_json (a size that depends on the lead's
+    config, e.g. what fits the device); it must give at least 1.
+
+    Expired leases are reclaimed first, in the same transaction. One transaction, so two
+    workers that start together never split a batch between them: SQLite's
+    `BEGIN IMMEDIATE` serialises it; on PostgreSQL, where row locks alone would let a
+    second claimer take a lead's partner, batch claims also hold one transaction-level
     advisory lock.
     """
-    if size < 1:
+    if isinstance(size, int) and size < 1:
         raise ValueError(f"size must be >= 1, got {size}")
     with db.session() as session:
-        if db.dialect == "postgresql":
-            session.execute(select(func.pg_advisory_xact_lock(_GROUP_CLAIM_LOCK)))
+        if db.dialect == "postgresql" and not (isinstance(size, int) and size == 1):
+            session.execute(select(func.pg_advisory_xact_lock(_BATCH_CLAIM_LOCK)))
         reclaim_expired(session)
-        lead = _take(session, worker_id, lease_seconds, experiment, None)
+        lead = _take(session, worker_id, lease_seconds, experiment, run_id)
         if lead is None:
             return []
-        group = [lead]
-        for run_id, config_json in _queued(session, experiment, like=lead.run_id):
-            if len(group) >= size:
+        limit = size if isinstance(size, int) else size(lead.config_json)
+        if limit < 1:
+            raise ValueError(f"size must be >= 1, got {limit}")
+        batch = [lead]
+        for partner_id, config_json in _queued(session, experiment, like=lead.run_id):
+            if len(batch) >= limit:
                 break
-            if not same_program(lead.config_json, config_json):
+            if not same_batch(lead.config_json, config_json):
                 continue
-            partner = _take(session, worker_id, lease_seconds, experiment, run_id)
+            partner = _take(session, worker_id, lease_seconds, experiment, partner_id)
             if partner is not None:
-                group.append(partner)
-        return group
+                batch.append(partner)
+        return batch
 
 
 def _take(
@@ -317,8 +324,8 @@ def queued_runs(
 ) -> list[tuple[int, str]]:
     """(id, config_json) of the queued runs (of `experiment`), oldest first.
 
-    With `like`, only those whose algorithm, scenario, noise and budget equal run `like`'s:
-    the cell's other seeds, the candidates `claim_group` offers `same_program`.
+    With `like`, only those whose scenario and budget equal run `like`'s (two fields of the
+    batch key that are columns): the candidates `claim_batch` offers `same_batch`.
     """
     with db.session(write=False) as session:
         return _queued(session, experiment, like)
@@ -330,17 +337,13 @@ def _queued(session: Session, experiment: int | None, like: int | None) -> list[
         query = query.where(_in_experiment(experiment))
     if like is not None:
         lead = session.execute(
-            select(Run.algorithm, Run.scenario, Run.noise, Run.total_env_steps).where(
-                Run.id == like
-            )
+            select(Run.scenario, Run.total_env_steps).where(Run.id == like)
         ).one_or_none()
         if lead is None:
             return []
         query = query.where(
             Run.id != like,
-            Run.algorithm == lead.algorithm,
             Run.scenario == lead.scenario,
-            Run.noise == lead.noise,
             Run.total_env_steps == lead.total_env_steps,
         )
     return [(row.id, row.config_json) for row in session.execute(query.order_by(Run.id))]
@@ -401,7 +404,7 @@ def report_progress(
 
 def _time_spent(wall_time_s: float, sharing: int) -> dict[str, Any]:
     """The attempt's additions to the run's wall time and device time (the wall time over
-    the `sharing` runs that had the device: seed-group members x workers on the device).
+    the `sharing` runs that had the device: run-batch members x workers on the device).
     A device time already unknown (NULL) stays unknown."""
     if sharing < 1:
         raise ValueError(f"runs sharing the device must be >= 1, got {sharing}")

@@ -1,22 +1,22 @@
-"""A worker: claim a run, execute it through `tasrp.training.job.execute_run`, record the outcome.
+"""A worker: claim a run batch, execute it through `tasrp.training.job.execute_batch`, record
+each member's outcome.
 
-With `seed_group` > 1 the worker claims, with each run and in the same transaction
-(`tasrp.platform.queue.claim_group`), up to `seed_group - 1` queued partners that differ from it
-only in seed (equal `tasrp.config.program_config`) and trains
-them together through `tasrp.training.job.execute_group` (one vmapped program); every member keeps
-its own lease, checkpoint directory, results and outcome (docs/platform.md, "Seed groups").
+The worker claims, in one transaction (`tasrp.platform.queue.claim_batch`), the oldest
+queued run and up to `batch - 1` queued runs of its batch (equal `tasrp.config.batch_key`:
+configs that differ only in the fields the compiled program traces) and trains them as one
+vmapped program; a single run is a batch of one. Every member keeps its own lease,
+checkpoint directory, results and outcome (docs/platform.md, "Run batches").
 
-While a job runs, a background thread renews the lease every `lease_seconds / 4`; if the
-process dies the heartbeats stop, the lease expires on the database's clock and another
-worker resumes the run from its checkpoint directory (`<checkpoints>/<config hash>`).
-A job that returns has finished: the worker checks that every evaluation round of the
-protocol is stored before it marks the run done.
+While a job runs, a background thread renews each member's lease every `lease_seconds / 4`;
+if the process dies the heartbeats stop, the lease expires on the database's clock and
+another worker resumes the run from its checkpoint directory (`<checkpoints>/<config hash>`).
+A member whose job returned has finished: the worker checks that every evaluation round of
+its protocol is stored before it marks the run done.
 """
 
 from __future__ import annotations
 
 import contextlib
-import functools
 import logging
 import os
 import signal
@@ -28,15 +28,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tasrp.config import RunConfig, config_from_json, is_config_hash, program_config
+from tasrp.config import RunConfig, config_from_json, is_config_hash
 from tasrp.contract import EvaluationRow, JobStopped, LeaseLost
 from tasrp.platform import provenance
 from tasrp.platform.lease import Lease
 from tasrp.platform.progress import ProgressCadence, progress_line
 from tasrp.platform.queue import (
     DEFAULT_LEASE_SECONDS,
-    claim_group,
-    claim_run,
+    claim_batch,
     complete_run,
     experiment_id,
     fail_run,
@@ -56,27 +55,21 @@ from tasrp.store.database import Database, open_database
 
 log = logging.getLogger("tasrp.platform.worker")
 
-ExecuteRun = Callable[[RunConfig, "DatabaseJobContext"], None]
-# A seed group's configs and contexts -> per member None (complete) or what ended it;
+# A run batch's configs and contexts -> per member None (complete) or what ended it;
 # called with `on_outcome=` (index, outcome), which it may call once per member as soon as
-# that member's outcome is final (see tasrp.training.job.execute_group).
-ExecuteGroup = Callable[..., list[BaseException | None]]
+# that member's outcome is final (see tasrp.training.job.execute_batch).
+ExecuteBatch = Callable[..., list[BaseException | None]]
 OnOutcome = Callable[[int, BaseException | None], None]
 DEFAULT_CHECKPOINTS = "checkpoints"
+AUTO_BATCH = "auto"
 
 
-def load_execute_run() -> ExecuteRun:
-    """`tasrp.training.job.execute_run`, imported lazily (it pulls in jax and the training core)."""
-    from tasrp.training.job import execute_run
+def load_execute_batch() -> ExecuteBatch:
+    """`tasrp.training.job.execute_batch`, imported lazily (it pulls in jax and the training
+    core)."""
+    from tasrp.training.job import execute_batch
 
-    return execute_run
-
-
-def load_execute_group() -> ExecuteGroup:
-    """`tasrp.training.job.execute_group`, imported lazily."""
-    from tasrp.training.job import execute_group
-
-    return execute_group
+    return execute_batch
 
 
 def default_worker_id() -> str:
@@ -114,7 +107,8 @@ class LeaseKeeper:
 
 @dataclass
 class DatabaseJobContext:
-    """The JobContext (tasrp.contract) a worker gives `execute_run`; writes go to the database."""
+    """The JobContext (tasrp.contract) a worker gives each member of `execute_batch`; writes
+    go to the database."""
 
     db: Database
     lease: Lease
@@ -181,10 +175,11 @@ class WorkerOptions:
     wait: bool = False  # keep polling for new work when the queue is empty
     poll_seconds: float = 5.0
     capture_device: bool = True  # record jax's device (imports jax)
-    # Runs trained together as one vmapped program: a claimed run and up to seed_group - 1
-    # queued runs differing from it only in seed. 1: one run at a time. Not with run_id.
-    seed_group: int = 1
-    # Workers sharing this worker's device (set by `tasrp run`): with the group's size, what
+    # Runs trained together as one vmapped program: a claimed run and up to batch - 1 queued
+    # runs of its batch key; AUTO_BATCH: as many as the device holds
+    # (tasrp.platform.batch_size.auto_batch_size). 1: one run at a time. Not with run_id.
+    batch: int | str = 1
+    # Workers sharing this worker's device (set by `tasrp run`): with the batch's size, what
     # a run's wall time is divided by for its device time (tasrp.platform.queue.complete_run).
     device_workers: int = 1
 
@@ -216,63 +211,28 @@ def _rebuild_config(db: Database, lease: Lease) -> RunConfig | None:
         return None
 
 
-def _one_at_a_time(execute: ExecuteRun) -> ExecuteGroup:
-    """An ExecuteGroup running `execute` for each member (the single-run path: one member)."""
-
-    def run(
-        configs: list[RunConfig],
-        contexts: list[DatabaseJobContext],
-        on_outcome: OnOutcome | None = None,
-    ) -> list[BaseException | None]:
-        outcomes: list[BaseException | None] = []
-        for config, context in zip(configs, contexts, strict=True):
-            try:
-                execute(config, context)
-            except Exception as err:
-                outcomes.append(err)
-            else:
-                outcomes.append(None)
-        return outcomes
-
-    return run
-
-
-def execute_claimed(
+def execute_claimed_batch(
     db: Database,
-    lease: Lease,
-    execute: ExecuteRun,
+    leases: list[Lease],
+    execute_batch: ExecuteBatch,
     options: WorkerOptions,
     stop_requested: threading.Event,
-) -> str:
-    """Run one claimed run to an outcome: done, retried, failed, released or lost."""
-    started = time.monotonic()
-    config = _rebuild_config(db, lease)
-    if config is None:
-        return "failed"
-    [outcome] = execute_claimed_group(
-        db, [(lease, config)], _one_at_a_time(execute), options, stop_requested, started
-    )
-    return outcome
+) -> list[tuple[Lease, str]]:
+    """Run a batch claimed by `claim_batch` (the lead first) as one `execute_batch` call and
+    return each member's lease and outcome (done, retried, failed, released or lost).
 
-
-def execute_claimed_group(
-    db: Database,
-    members: list[tuple[Lease, RunConfig]],
-    execute_group: ExecuteGroup,
-    options: WorkerOptions,
-    stop_requested: threading.Event,
-    started: float | None = None,
-) -> list[str]:
-    """Run claimed runs as one group (one `execute_group` call) to an outcome each, in order.
-
-    Each member gets its provenance, checkpoint directory, heartbeat thread and job context;
-    its outcome is recorded by `_record_outcome` like a single run's, as soon as
-    `execute_group` reports it through `on_outcome` (a partner given back before training,
-    a member evaluated while others still are), else when it returns. The wall time of each
-    is the group's (from `started`, default now); its device time that over the members
-    times `options.device_workers`.
+    Each member gets its config (one this code cannot rebuild fails for good, alone), its
+    provenance, checkpoint directory, heartbeat thread and job context; its outcome is
+    recorded by `_record_outcome` as soon as `execute_batch` reports it through `on_outcome`
+    (a partner given back before training, a member evaluated while others still are), else
+    when it returns. The wall time of each is the batch's (from the start of this call); its
+    device time that over the members times `options.device_workers`.
     """
-    started = time.monotonic() if started is None else started
+    started = time.monotonic()
+    for lease in leases:
+        log.info("run %d attempt %d: started", lease.run_id, lease.attempt)
+    if len(leases) > 1:
+        log.info("batch of runs %s", [lease.run_id for lease in leases])
     outcomes: dict[int, str] = {}
     columns = provenance.capture(options.capture_device).as_columns()
     with contextlib.ExitStack() as stack:
@@ -288,10 +248,14 @@ def execute_claimed_group(
         def record_now(position: int, error: BaseException | None) -> None:
             try:
                 record(position, error)
-            except Exception:  # e.g. a database hiccup: recorded again when the group ends
+            except Exception:  # e.g. a database hiccup: recorded again when the batch ends
                 log.exception("run %d: recording its outcome failed", live[position][1].run_id)
 
-        for index, (lease, config) in enumerate(members):
+        for index, lease in enumerate(leases):
+            config = _rebuild_config(db, lease)
+            if config is None:
+                outcomes[index] = "failed"
+                continue
             try:
                 record_provenance(db, lease, columns)
             except LeaseLost:
@@ -312,24 +276,24 @@ def execute_claimed_group(
             live.append((index, lease, config, context, keeper))
         if live:
             configs, contexts = [m[2] for m in live], [m[3] for m in live]
-            errors = _execute(execute_group, configs, contexts, record_now)
+            errors = _execute(execute_batch, configs, contexts, record_now)
             for position, error in enumerate(errors):
                 record(position, error)
-    return [outcomes[index] for index in range(len(members))]
+    return [(lease, outcomes[index]) for index, lease in enumerate(leases)]
 
 
 def _execute(
-    execute_group: ExecuteGroup,
+    execute_batch: ExecuteBatch,
     configs: list[RunConfig],
     contexts: list[DatabaseJobContext],
     on_outcome: OnOutcome,
 ) -> list[BaseException | None]:
-    """`execute_group`'s outcomes; what it raises (or a wrong count) ends every member
+    """`execute_batch`'s outcomes; what it raises (or a wrong count) ends every member
     whose outcome it has not reported yet."""
     try:
-        errors = list(execute_group(configs, contexts, on_outcome=on_outcome))
+        errors = list(execute_batch(configs, contexts, on_outcome=on_outcome))
         if len(errors) != len(configs):
-            raise RuntimeError(f"execute_group returned {len(errors)} outcomes for {len(configs)}")
+            raise RuntimeError(f"execute_batch returned {len(errors)} outcomes for {len(configs)}")
     except Exception as err:
         return [err] * len(configs)
     return errors
@@ -369,72 +333,42 @@ def _record_outcome(
         return "lost"
 
 
-@functools.lru_cache(maxsize=256)
-def _program(config_json: str) -> RunConfig:
-    return program_config(config_from_json(config_json))
-
-
-def same_program(lead_json: str, config_json: str) -> bool:
-    """Whether two stored configs train as one vmapped program (equal `program_config`: they
-    differ only in seed and evaluation protocol). A config this code cannot rebuild matches
-    nothing; as a lead it fails on its own."""
-    try:
-        return _program(lead_json) == _program(config_json)
-    except Exception:
-        return False
-
-
-def execute_seed_group(
-    db: Database,
-    leases: list[Lease],
-    execute_group: ExecuteGroup,
-    options: WorkerOptions,
-    stop_requested: threading.Event,
-) -> list[tuple[Lease, str]]:
-    """Run a group claimed by `claim_group` (the lead first) and return each member's lease
-    and outcome."""
-    started = time.monotonic()
-    lead, *partners = leases
-    config = _rebuild_config(db, lead)
-    if config is None:
-        return [(lead, "failed")]
-    members = [(lead, config)] + [(p, config_from_json(p.config_json)) for p in partners]
-    for lease, _ in members:
-        log.info("run %d attempt %d: started", lease.run_id, lease.attempt)
-    if len(members) > 1:
-        log.info("seed group of runs %s", [lease.run_id for lease, _ in members])
-    outcomes = execute_claimed_group(db, members, execute_group, options, stop_requested, started)
-    return [(lease, outcome) for (lease, _), outcome in zip(members, outcomes, strict=True)]
-
-
 def _has_pending(db: Database, experiment: int | None) -> bool:
     counts = status_counts(db, experiment)
     return counts["queued"] + counts["running"] > 0
 
 
+def batch_limit(options: WorkerOptions) -> int | Callable[[str], int]:
+    """The `size` the worker's claims pass to `claim_batch`: `options.batch` (1 with
+    `run_id`), or with AUTO_BATCH the function of the lead's config that
+    `tasrp.platform.batch_size.auto_batch_size` gives on this process's device."""
+    if options.run_id is not None:
+        return 1
+    if options.batch == AUTO_BATCH:
+        from tasrp.platform.batch_size import auto_batch_size
+
+        return lambda config_json: auto_batch_size(config_from_json(config_json))
+    if isinstance(options.batch, bool) or not isinstance(options.batch, int) or options.batch < 1:
+        raise ValueError(f"batch must be an integer >= 1 or {AUTO_BATCH!r}, got {options.batch!r}")
+    return options.batch
+
+
 def run_worker(
     options: WorkerOptions,
-    execute: ExecuteRun | None = None,
+    execute_batch: ExecuteBatch | None = None,
     stop_requested: threading.Event | None = None,
-    execute_group: ExecuteGroup | None = None,
 ) -> WorkerSummary:
-    """Claim and execute runs until none is left (or `max_runs`, or a stop request).
+    """Claim and execute run batches until none is left (or `max_runs`, or a stop request).
 
     Without `wait`, the worker leaves once nothing is queued or running; while another
     worker's run is running it keeps polling, so a run whose lease expires is picked up.
-    With `options.seed_group` > 1 (and no `run_id`) runs go through `execute_group` (default
-    `tasrp.training.job.execute_group`) in seed groups; else each through `execute` (default
-    `tasrp.training.job.execute_run`).
+    Each claim takes a batch of up to `options.batch` runs (never more than `max_runs`
+    leaves) and runs it through `execute_batch` (default `tasrp.training.job.execute_batch`).
     """
-    if options.seed_group < 1:
-        raise ValueError(f"seed_group must be >= 1, got {options.seed_group}")
+    limit = batch_limit(options)
     if options.device_workers < 1:
         raise ValueError(f"device_workers must be >= 1, got {options.device_workers}")
-    grouped = options.seed_group > 1 and options.run_id is None
-    if grouped:
-        execute_group = execute_group or load_execute_group()
-    else:
-        execute = execute or load_execute_run()
+    execute_batch = execute_batch or load_execute_batch()
     stop_requested = stop_requested or threading.Event()
     summary = WorkerSummary()
     db = open_database(options.db, must_exist=True)
@@ -443,46 +377,37 @@ def run_worker(
         while not stop_requested.is_set():
             if options.max_runs is not None and summary.handled >= options.max_runs:
                 break
-            if grouped:
-                size = options.seed_group
-                if options.max_runs is not None:
-                    size = min(size, options.max_runs - summary.handled)
-                leases = claim_group(
-                    db,
-                    options.worker_id,
-                    size,
-                    same_program,
-                    lease_seconds=options.lease_seconds,
-                    experiment=scope,
-                )
-            else:
-                lease = claim_run(
-                    db,
-                    options.worker_id,
-                    lease_seconds=options.lease_seconds,
-                    experiment=scope,
-                    run_id=options.run_id,
-                )
-                leases = [] if lease is None else [lease]
+            size = limit
+            if options.max_runs is not None:
+                left = options.max_runs - summary.handled
+                size = _at_most(limit, left)
+            leases = claim_batch(
+                db,
+                options.worker_id,
+                size,
+                lease_seconds=options.lease_seconds,
+                experiment=scope,
+                run_id=options.run_id,
+            )
             if not leases:
                 if options.run_id is not None or not (options.wait or _has_pending(db, scope)):
                     break
                 stop_requested.wait(options.poll_seconds)
                 continue
-            if grouped:
-                assert execute_group is not None
-                outcomes = execute_seed_group(db, leases, execute_group, options, stop_requested)
-            else:
-                [lease] = leases
-                log.info("run %d attempt %d: started", lease.run_id, lease.attempt)
-                assert execute is not None
-                outcomes = [(lease, execute_claimed(db, lease, execute, options, stop_requested))]
+            outcomes = execute_claimed_batch(db, leases, execute_batch, options, stop_requested)
             for claimed, outcome in outcomes:
                 log.info("run %d attempt %d: %s", claimed.run_id, claimed.attempt, outcome)
                 summary.record(outcome, claimed.run_id)
     finally:
         db.close()
     return summary
+
+
+def _at_most(limit: int | Callable[[str], int], most: int) -> int | Callable[[str], int]:
+    """`limit` capped at `most` runs."""
+    if isinstance(limit, int):
+        return min(limit, most)
+    return lambda config_json: min(limit(config_json), most)
 
 
 def install_stop_signals(stop_requested: threading.Event) -> None:

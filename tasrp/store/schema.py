@@ -112,7 +112,7 @@ class Run(Base):
 
     # Progress and cost.
     wall_time_s: Mapped[float] = mapped_column(Double, default=0.0, server_default="0")
-    # Per attempt, wall time / runs sharing the device (seed-group members x workers on the
+    # Per attempt, wall time / runs sharing the device (run-batch members x workers on the
     # device); NULL where an attempt before schema 0002 left that number unrecorded.
     device_time_s: Mapped[float | None] = mapped_column(Double, default=0.0)
     env_steps_done: Mapped[int] = mapped_column(BigInteger, default=0, server_default="0")

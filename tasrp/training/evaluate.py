@@ -113,8 +113,9 @@ def _rollout_program(env_params: EnvParams, policy_apply: PolicyApply) -> Callab
 def _group_rollout_program(
     env_params: EnvParams, policy_apply: PolicyApply
 ) -> Callable[..., Any]:
-    """`_rollout_program` of a seed group: `(policy_params stacked [S, ...], states [B]) ->
-    (EpisodeStats [S, B], trajectories [S, ...])`, every member on the same episodes.
+    """`_rollout_program` of S runs that differ only in seed: `(policy_params stacked
+    [S, ...], states [B]) -> (EpisodeStats [S, B], trajectories [S, ...])`, every member on
+    the same episodes.
 
     One program for the group's S policies: each step's kernels cover S x B envs, which on
     a latency-bound GPU costs less than S steps of B (measured for training, not yet for
@@ -199,8 +200,9 @@ class ScenarioEvaluator:
     def group_episodes(
         self, scenario: str, stacked_params: Any, members: int
     ) -> tuple[list[tuple[EpisodeStats, dict[str, np.ndarray]]], Any]:
-        """`episodes` of a seed group's `members` policies (params stacked `[S, ...]`) in one
-        program: ([(EpisodeStats `[rounds, instances]`, path)] per member, initial states)."""
+        """`episodes` of the `members` policies of runs that differ only in seed (params
+        stacked `[S, ...]`) in one program: ([(EpisodeStats `[rounds, instances]`, path)] per
+        member, initial states)."""
         initial = self.initial_states(scenario)
         program = _group_rollout_program(self._dynamics, self._policy_apply)
         stats, path = jax.device_get(program(stacked_params, initial))
@@ -292,8 +294,9 @@ def evaluate_policy(
 def evaluate_policies(
     config: RunConfig, policy_params: Sequence[Any], policy_apply: PolicyApply
 ) -> list[EvaluationResult]:
-    """`evaluate_policy` of a seed group's policies (one per member, all of `config`'s
-    program and evaluation protocol) as one vmapped program per scenario; a group of one
+    """`evaluate_policy` of the policies of runs that differ only in seed (one per member,
+    all of `config`'s policy, env and evaluation protocol) as one vmapped program per
+    scenario; a group of one
     is `evaluate_policy` itself. Member m's result is that of `evaluate_policy` on its
     policy, up to the order in which batched matmuls sum."""
     if len(policy_params) == 1:

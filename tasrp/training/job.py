@@ -1,25 +1,26 @@
-"""Runs as a worker executes them: `execute_run(config, ctx)` (the contract of tasrp.contract)
-and `execute_group(configs, contexts)` for a seed group (several seeds in one program).
+"""Runs as a worker executes them: `execute_batch(configs, contexts)` trains 1..N runs with
+equal `tasrp.config.batch_key` as one vmapped program (a single run is a batch of one),
+each member through its own context (the contract of tasrp.contract).
 
     train in chunks -> after each: curves, checkpoint (atomic), heartbeat, progress, stop?
     -> evaluate (tasrp.training.evaluate) -> trajectories and the final checkpoint as artifacts
     -> evaluation rows
 
-A seed group is 1..S runs whose configs differ only in seed and evaluation protocol (equal
-`tasrp.config.program_config`). One chunk loop serves every group size: a group of one
-(`execute_run`) advances with `Trainer.run_chunk`, a larger group stacks its members' states
-and advances with `Trainer.run_chunk_seeds` (one vmapped program). Each member keeps its
-own checkpoint, curves, progress and evaluation, written through its own context.
+The members differ only in the fields the program takes as traced values (seed, noise
+stds, TASRP's ablation switches: docs/training.md "Run batches"); their states are stacked
+and advance with `Trainer.run_chunk_batch`. Each member keeps its own checkpoint, curves,
+progress, evaluation and outcome.
 
-Files in `ctx.checkpoint_dir`: `latest.msgpack` (the whole TrainState, `tasrp.training.checkpoint`;
-its iteration and PRNG key make a resumed run continue exactly as an uninterrupted one) and
-`trajectory-<scenario>.npz` (`tasrp.trajectory.save_trajectory`). Everything reaches the
-database only through `ctx`; the worker records wall time and outcome itself.
-See docs/evaluation.md ("The job") and docs/platform.md ("Seed groups").
+Files in `ctx.checkpoint_dir`: `latest.msgpack` (the member's whole TrainState,
+`tasrp.training.checkpoint`; its iteration and PRNG key make a resumed run continue exactly
+as an uninterrupted one) and `trajectory-<scenario>.npz` (`tasrp.trajectory.save_trajectory`).
+Everything reaches the database only through `ctx`; the worker records wall time and
+outcome itself. See docs/evaluation.md ("The job") and docs/platform.md ("Run batches").
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 from collections.abc import Callable, Sequence
@@ -28,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tasrp.config import EvalConfig, RunConfig, program_config
+from tasrp.config import RunConfig, batch_config, batch_key
 from tasrp.contract import (
     CHECKPOINT_ARTIFACT,
     TRAJECTORY_ARTIFACT,
@@ -44,7 +45,6 @@ from tasrp.training.train import (
     checkpoint_view,
     load_checkpoint,
     save_checkpoint,
-    seed_key,
 )
 from tasrp.trajectory import save_trajectory
 
@@ -81,15 +81,20 @@ def chunk_iterations(config: RunConfig) -> int:
 @dataclass
 class _CachedTrainer:
     trainer: Trainer
-    # (chunk size, group size) pairs whose program is already compiled
+    # (chunk size, batch size) pairs whose program is already compiled
     sizes_run: set[tuple[int, int]] = field(default_factory=set)
 
 
 @functools.lru_cache(maxsize=1)
-def _cached_trainer(program: RunConfig) -> _CachedTrainer:
-    """One Trainer per worker process and program (`program_config`): runs that differ only
-    in seed (or evaluation protocol) reuse its compiled chunks."""
-    return _CachedTrainer(Trainer(program))
+def _cached_trainer(batch: RunConfig) -> _CachedTrainer:
+    """One Trainer per worker process and batch program (`batch_config`): runs of one batch
+    key reuse its compiled chunks, whichever members they train with."""
+    return _CachedTrainer(Trainer(batch))
+
+
+def batch_trainer(config: RunConfig) -> Trainer:
+    """The worker process's Trainer of `config`'s batch program (`batch_config(config)`)."""
+    return _cached_trainer(batch_config(config)).trainer
 
 
 @dataclass
@@ -117,24 +122,32 @@ class Throughput:
 
 
 def _iteration(state: TrainState) -> int:
-    """Completed iterations of a state (of the first seed of a stacked one)."""
+    """Completed iterations of a state (of its first member if it is a batch)."""
     return int(np.asarray(state.iteration).reshape(-1)[0])
 
 
+def _member(config: RunConfig) -> str:
+    """A member as messages name it."""
+    return f"{config.algorithm} {config.noise} seed {config.seed}"
+
+
 def _load_or_init(trainer: Trainer, config: RunConfig, ctx: JobContext) -> TrainState:
+    """The member's checkpoint, else its initial state (that of a batch of one, so a member
+    starts alike in every batch)."""
     path = checkpoint_path(ctx.checkpoint_dir)
     if path.exists():
         return load_checkpoint(path, trainer.state_template())
-    return trainer.init(seed_key(config.seed))
+    [state] = Trainer.member_states(trainer.init_batch([config]))
+    return state
 
 
-def train_group_to_completion(
+def _train_batch(
     configs: Sequence[RunConfig],
     contexts: Sequence[JobContext],
     on_outcome: OnOutcome | None = None,
 ) -> list[TrainState | BaseException]:
-    """Train a seed group, each member from the checkpoint in its `ctx.checkpoint_dir` (or
-    from `seed_key(config.seed)`), to the whole budget.
+    """Train a run batch, each member from the checkpoint in its `ctx.checkpoint_dir` (or
+    from its initial state, root key `seed_key(config.seed)`), to the whole budget.
 
     Returns per member its final TrainState (saved at its `checkpoint_path`) or the
     exception that ended its training:
@@ -143,7 +156,7 @@ def train_group_to_completion(
       member that loaded): left untouched, not trained; or some member's `should_stop()`
       turned true after a chunk (every checkpoint saved first); or another member diverged
       or lost its lease (this member's last good state saved first);
-    - TrainingDivergedError: its own seed diverged (nothing of the bad chunk kept);
+    - TrainingDivergedError: it diverged itself (nothing of the bad chunk kept);
     - LeaseLost: raised by its own context;
     - what loading its checkpoint raised (e.g. CheckpointError).
 
@@ -151,15 +164,15 @@ def train_group_to_completion(
     are passed to `on_outcome(index, outcome)` before the training starts, so that the
     worker gives them back at once instead of holding them while the others train.
 
-    Raises ValueError when the members' program configs differ; any other exception of the
-    loop (e.g. a database error in a write) propagates: it concerns the whole group.
+    Raises ValueError when the members' batch keys differ; any other exception of the
+    loop (e.g. a database error in a write) propagates: it concerns the whole batch.
     """
     if not configs or len(configs) != len(contexts):
         raise ValueError(f"{len(configs)} configs for {len(contexts)} contexts")
-    program = program_config(configs[0])
-    if any(program_config(config) != program for config in configs):
-        raise ValueError("the runs of a seed group must differ only in seed and eval protocol")
-    cached = _cached_trainer(program)
+    key = batch_key(configs[0])
+    if any(batch_key(config) != key for config in configs):
+        raise ValueError("the runs of a batch must have equal batch keys (tasrp.config.batch_key)")
+    cached = _cached_trainer(batch_config(configs[0]))
     results: list[TrainState | BaseException | None] = [None] * len(configs)
     states: dict[int, TrainState] = {}
     for index, (config, ctx) in enumerate(zip(configs, contexts, strict=True)):
@@ -176,7 +189,7 @@ def train_group_to_completion(
                 members.append(index)
             else:
                 results[index] = JobStopped(
-                    f"checkpoint at iteration {at}, its seed group's lead at {lead}: "
+                    f"checkpoint at iteration {at}, its batch's lead at {lead}: "
                     "released untouched"
                 )
     if on_outcome is not None:
@@ -203,15 +216,15 @@ def _train_members(
     contexts: list[JobContext],
     states: list[TrainState],
 ) -> list[TrainState | BaseException]:
-    """The chunk loop of `train_group_to_completion` over members at one iteration."""
+    """The chunk loop of `_train_batch` over members at one iteration, stacked into one
+    vmapped program (`Trainer.run_chunk_batch`; a single run is a batch of one)."""
     trainer = cached.trainer
     count = len(states)
-    vmapped = count > 1
     everyone = range(count)
-    batch = Trainer.stack_seeds(states) if vmapped else states[0]
+    batch = Trainer.stack_members(states)
 
     def save(state: TrainState, which: list[int]) -> None:
-        parts = Trainer.seed_states(state) if vmapped else [state]
+        parts = Trainer.member_states(state)
         for j in which:
             save_checkpoint(checkpoint_path(contexts[j].checkpoint_dir), checkpoint_view(parts[j]))
 
@@ -227,16 +240,13 @@ def _train_members(
         size = min(chunk, total_iterations - iteration)
         started = time.monotonic()
         try:
-            if vmapped:
-                new_batch, metrics = trainer.run_chunk_seeds(batch, size)
-            else:
-                new_batch, metrics = trainer.run_chunk(batch, size)
+            new_batch, metrics = trainer.run_chunk_batch(batch, size)
         except TrainingDivergedError as err:
             bad = err.seed_index or 0
             others = [j for j in everyone if j != bad]
             save(batch, others)  # their last good states: they resume from there
             released = JobStopped(
-                f"released: seed {configs[bad].seed} of its seed group diverged at "
+                f"released: {_member(configs[bad])} of its batch diverged at "
                 f"iteration {err.iteration}"
             )
             return [err if j == bad else released for j in everyone]
@@ -247,7 +257,7 @@ def _train_members(
         iteration = _iteration(batch)
         lost = {}
         for j, ctx in enumerate(contexts):
-            rows = trainer.curve_rows(Trainer.seed_metrics(metrics, j) if vmapped else metrics)
+            rows = trainer.curve_rows(trainer.member_metrics(metrics, j, configs[j]))
             if rows:
                 try:
                     ctx.write_curves(rows)
@@ -270,35 +280,21 @@ def _train_members(
         if lost and not saved:
             save(batch, [j for j in everyone if j not in lost])
         if stop or (lost and not finished):
-            seeds = [configs[j].seed for j in sorted(lost)]
-            why = "" if stop else f" (seed(s) {seeds} of its seed group lost their lease)"
+            names = [_member(configs[j]) for j in sorted(lost)]
+            why = "" if stop else f" ({', '.join(names)} of its batch lost the lease)"
             stopped = JobStopped(f"stopped at iteration {iteration} of {total_iterations}{why}")
             return [lost.get(j, stopped) for j in everyone]
-    final = Trainer.seed_states(batch) if vmapped else [batch]
+    final = Trainer.member_states(batch)
     return [lost.get(j, final[j]) for j in everyone]  # lost on the last chunk: the others go on
 
 
-def train_to_completion(config: RunConfig, ctx: JobContext) -> TrainState:
-    """Train one run from the checkpoint in `ctx.checkpoint_dir` (or from
-    `seed_key(config.seed)`) to the whole budget; returns the final TrainState, saved at
-    `checkpoint_path`.
-
-    Raises JobStopped (after saving) when `ctx.should_stop()` turns true after a chunk, and
-    lets TrainingDivergedError (nothing of the bad chunk kept) and LeaseLost propagate.
-    """
-    [result] = train_group_to_completion([config], [ctx])
-    if isinstance(result, BaseException):
-        raise result
-    return result
-
-
-def finish_runs(
+def _evaluate_members(
     configs: Sequence[RunConfig], contexts: Sequence[JobContext], states: Sequence[TrainState]
 ) -> list[BaseException | None]:
-    """Evaluate trained members of one program and one evaluation protocol together
-    (`tasrp.training.evaluate.evaluate_policies`, one vmapped program per scenario) and record each
-    via its ctx: the final checkpoint and one trajectory per scenario as artifacts, then
-    every (scenario, round) of its `config.eval`.
+    """Evaluate trained members that differ only in seed (one policy, one env, one
+    evaluation protocol) together (`tasrp.training.evaluate.evaluate_policies`, one vmapped
+    program per scenario) and record each via its ctx: the final checkpoint and one
+    trajectory per scenario as artifacts, then every (scenario, round) of its `config.eval`.
 
     Returns per member None (recorded) or the exception that ended it: JobStopped for all
     if any `ctx.should_stop()` before the evaluation (training is complete and saved), an
@@ -307,10 +303,12 @@ def finish_runs(
     if any(ctx.should_stop() for ctx in contexts):
         stopped = JobStopped("stopped before the evaluation (training complete and saved)")
         return [stopped for _ in contexts]
-    trainer = _cached_trainer(program_config(configs[0])).trainer
+    trainer = batch_trainer(configs[0])
     try:
         results = evaluate_policies(
-            configs[0], [trainer.policy_params(s) for s in states], trainer.policy_apply
+            configs[0],
+            [trainer.policy_params(s) for s in states],
+            trainer.member_policy_apply(configs[0]),
         )
     except Exception as err:
         return [err for _ in contexts]
@@ -333,23 +331,31 @@ def _record_evaluation(ctx: JobContext, result: EvaluationResult) -> None:
     ctx.heartbeat()
 
 
-def execute_group(
+def execute_batch(
     configs: Sequence[RunConfig],
     contexts: Sequence[JobContext],
     on_outcome: OnOutcome | None = None,
 ) -> list[BaseException | None]:
-    """Train a seed group together (`train_group_to_completion`), then evaluate and record
-    the members that finished training together (`finish_runs`, one program per
-    evaluation protocol among them).
+    """Train, evaluate and record a run batch: 1..N runs with equal `batch_key` (a single
+    run is a batch of one), member i through `contexts[i]`.
 
-    Returns per member None when the run is complete, else the exception that ended it:
-    JobStopped (give it back untouched: its checkpoint is saved), TrainingDivergedError or
-    LeaseLost for the member concerned (the others then get JobStopped), an evaluation
-    error for the members evaluated with it, and any other training error for every member
-    still in training. `on_outcome(index, outcome)` is called once per member as soon as
-    its outcome is final: members left out of the training before it starts, the members
-    that did not finish training when training ends, each evaluated member after its
-    protocol's evaluation.
+    Training is one vmapped program (`_train_batch`), resuming each member from its
+    `ctx.checkpoint_dir`. The members that finished training are then evaluated, those that
+    differ only in seed together (`_evaluate_members`), each with its own evaluation
+    protocol, policy and observation noise. A resumed attempt whose training had finished
+    goes straight to the evaluation (writes are idempotent, so evaluating again is
+    harmless).
+
+    Returns per member None when the run is complete (every (scenario, round) of its
+    `config.eval` written, the final checkpoint and one trajectory per scenario recorded as
+    artifacts), else the exception that ended it: JobStopped (give it back untouched: its
+    checkpoint is saved), TrainingDivergedError or LeaseLost for the member concerned (the
+    others then get JobStopped), an evaluation error for the members evaluated with it,
+    and any other training error (a ValueError for members of different batch keys) for
+    every member still in training. `on_outcome(index, outcome)` is called once per member
+    as soon as its outcome is final: members left out of the training before it starts,
+    the members that did not finish training when training ends, each evaluated member
+    after its evaluation.
     """
     reported: dict[int, BaseException | None] = {}
 
@@ -359,39 +365,25 @@ def execute_group(
             on_outcome(index, outcome)
 
     try:
-        trained = train_group_to_completion(configs, contexts, report)
+        trained = _train_batch(configs, contexts, report)
     except Exception as err:
         for index in range(len(configs)):
             if index not in reported:
                 report(index, err)
         return [reported[index] for index in range(len(configs))]
-    protocols: dict[EvalConfig, list[int]] = {}
+    together: dict[RunConfig, list[int]] = {}
     for index, result in enumerate(trained):
         if index in reported:
             continue
         if isinstance(result, BaseException):
             report(index, result)
         else:
-            protocols.setdefault(configs[index].eval, []).append(index)
-    for members in protocols.values():
-        outcomes = finish_runs(
+            together.setdefault(dataclasses.replace(configs[index], seed=0), []).append(index)
+    for members in together.values():
+        outcomes = _evaluate_members(
             [configs[i] for i in members], [contexts[i] for i in members],
             [trained[i] for i in members],
         )
         for index, outcome in zip(members, outcomes, strict=True):
             report(index, outcome)
     return [reported[index] for index in range(len(configs))]
-
-
-def execute_run(config: RunConfig, ctx: JobContext) -> None:
-    """Train (resuming from `ctx.checkpoint_dir`), evaluate, and record everything via ctx:
-    `execute_group` of one run, its exception raised.
-
-    Returns only when the run is complete: every (scenario, round) of `config.eval` written,
-    the final checkpoint and one trajectory per scenario recorded as artifacts. A resumed
-    attempt whose training had finished goes straight to the evaluation (writes are
-    idempotent, so evaluating again is harmless).
-    """
-    [outcome] = execute_group([config], [ctx])
-    if outcome is not None:
-        raise outcome

@@ -509,25 +509,6 @@ class Trainer:
         """Inverse of `member_states` (any list of equal pytrees)."""
         return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *states)
 
-    # Seed batches (members of the trainer's own config at other keys): the names job.py
-    # calls until the execution path moves to run batches.
-    def init_seeds(self, keys: Array) -> TrainState:
-        """`init_batch` of the trainer's config at each of the keys `[S, 2]`."""
-        return self.init_batch([self.config] * int(keys.shape[0]), keys)
-
-    def run_chunk_seeds(self, state: TrainState, num_iterations: int) -> tuple[TrainState, Any]:
-        """`run_chunk_batch` on `init_seeds`' batch; learner metrics those `run_chunk` gives."""
-        new_state, metrics = self.run_chunk_batch(state, num_iterations)
-        return new_state, _restrict(metrics, self.algorithm.reported_metrics)
-
-    seed_states = member_states
-    stack_seeds = stack_members
-
-    @staticmethod
-    def seed_metrics(metrics: Any, seed_index: int) -> Any:
-        """One seed's metrics out of `run_chunk_seeds`'s."""
-        return jax.tree_util.tree_map(lambda x: x[seed_index], metrics)
-
     @staticmethod
     def policy_params(state: TrainState) -> PolicyParams:
         return PolicyParams(state.learner.actor_params, state.normalizers.obs)
