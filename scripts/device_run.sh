@@ -5,7 +5,7 @@
 # into $OUT. Runs continue exactly where they stopped in the next command.
 #
 #   device run, carrying .whl (the state in .device_state/ is tracked and travels with the tree):
-#     TASRP_COMMIT=<sha> bash scripts/gpu.sh bash scripts/device_run.sh experiments/paper-main.yaml 380 [WORKERS [SEED_GROUP [STATE]]]
+#     TASRP_COMMIT=<sha> bash scripts/gpu.sh bash scripts/device_run.sh experiments/paper-main.yaml 380 [WORKERS [BATCH [STATE]]]
 #   then here:
 #     bash scripts/device_collect.sh <files_at>
 #
@@ -20,13 +20,13 @@ BUDGET=${2:?seconds}
 # Workers on the one GPU (default 1). More than one share it without preallocating
 # (tasrp.platform.executors.worker_environments): runs at 1,024 envs leave most of an H100 idle.
 WORKERS=${3:-1}
-# Runs that differ only in seed trained as one vmapped program per worker (default 1; see
-# docs/platform.md "Seed groups"): the three seeds of a paper-main cell in one program.
-SEED_GROUP=${4:-1}
+# Runs of one batch key trained as one vmapped program per worker (`tasrp run --batch`; see
+# docs/platform.md "Run batches"): default auto, as many as the GPU's free memory holds.
+BATCH=${4:-auto}
 NAME=$(python3 -c "import sys, yaml; print(yaml.safe_load(open(sys.argv[1]))['name'])" "$GRID")
 # The state the grid resumes from and packs into (default: the grid's name). Grids that
 # share runs (paper-noise and paper-ablation hold paper-main's clean runs, by config hash)
-# share one state, so a run is trained once for all of them: `... 380 1 3 paper`.
+# share one state, so a run is trained once for all of them: `... 380 1 auto paper`.
 STATE_NAME=${5:-$NAME}
 # Both folders can be moved for tests (tests/test_device_run.py); on the device keep the defaults.
 STATE=${TASRP_DEVICE_STATE:-.device_state}/$STATE_NAME/state.tar.gz
@@ -48,7 +48,7 @@ started=$(date +%s)
 # the run summary, the run list and the workers' logs.
 LOG="$OUT/log-$NAME.txt"
 timeout -s INT -k 150 "$BUDGET" python3 -m tasrp.cli run "$GRID" --db "$WORK/tasrp.db" \
-  --checkpoints "$WORK/checkpoints" --log-dir "$WORK/logs/$NAME" --workers "$WORKERS" --seed-group "$SEED_GROUP" --json \
+  --checkpoints "$WORK/checkpoints" --log-dir "$WORK/logs/$NAME" --workers "$WORKERS" --batch "$BATCH" --json \
   > "$LOG"
 echo "tasrp run: exit $? after $(( $(date +%s) - started )) s" | tee -a "$LOG"
 python3 -m tasrp.cli runs list --db "$WORK/tasrp.db" --experiment "$NAME" --json >> "$LOG"

@@ -36,9 +36,11 @@ def _leave_another_run(work: Path, marker: str | None) -> None:
         (work / "state-name").write_text(f"{marker}\n")
 
 
-def _slice(tmp_path: Path, work: Path, *state_name: str) -> tuple[list[str], dict[str, str], str]:
-    """Run device_run.sh on the smoke grid; (packed member names, runs in the packed
-    database by hash -> status, the log)."""
+def _slice(
+    tmp_path: Path, work: Path, batch: str, *state_name: str
+) -> tuple[list[str], dict[str, str], str]:
+    """Run device_run.sh on the smoke grid with `batch` (its BATCH argument); (packed member
+    names, runs in the packed database by hash -> status, the log)."""
     out = tmp_path / "out"
     out.mkdir()
     env = {
@@ -49,7 +51,7 @@ def _slice(tmp_path: Path, work: Path, *state_name: str) -> tuple[list[str], dic
     env.pop("TASRP_DB", None)
     completed = subprocess.run(
         ["bash", str(ROOT / "scripts" / "device_run.sh"), str(SMOKE_GRID.relative_to(ROOT)),
-         "120", "1", "1", *state_name],
+         "120", "1", batch, *state_name],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
     )
     assert completed.returncode == 0, completed.stderr
@@ -68,7 +70,7 @@ def test_a_slice_packs_its_own_state_and_nothing_an_earlier_grid_left(smoke_run,
     device_state.pack(tmp_path / "carried", state / "state.tar.gz")
     work = tmp_path / "work"
     _leave_another_run(work, marker="calibration-mappo")
-    names, rows, log = _slice(tmp_path, work)
+    names, rows, log = _slice(tmp_path, work, "auto")
     assert names[0] == "state-smoke.tar.gz"
     assert not any(OTHER in name for name in names)
     assert rows == {h: "done" for h in done}
@@ -79,7 +81,7 @@ def test_a_grid_of_the_state_already_in_the_work_folder_continues_it(smoke_run, 
     work = tmp_path / "work"
     done = _finished_smoke_state(smoke_run, work)  # an earlier grid of state "paper" left it
     _leave_another_run(work, marker="paper")
-    names, rows, log = _slice(tmp_path, work, "paper")
+    names, rows, log = _slice(tmp_path, work, "3", "paper")
     assert names[0] == "state-paper.tar.gz"
     assert f"checkpoints/{OTHER}/latest.msgpack" in names  # kept, though none was carried
     assert rows == {h: "done" for h in done}
