@@ -247,7 +247,7 @@ def test_same_policy_and_seed_give_identical_metrics_and_another_seed_does_not(
     assert not np.allclose(moved, np.asarray(evaluated[3].info["obstacles"]))
 
 
-def test_a_seed_group_is_evaluated_in_one_program_as_each_member_alone(policy, evaluated):
+def test_runs_differing_in_seed_are_evaluated_in_one_program_as_each_alone(policy, evaluated):
     params, apply = policy
     learner = build_algorithm(CONFIG).init(jax.random.PRNGKey(2), 55, 57 + 2)
     other = PolicyParams(learner.actor_params, init_normalizers(55, 57).obs)

@@ -1,4 +1,4 @@
-"""The platform with the real job (tasrp.training.job.execute_run) on the smoke grid, CPU.
+"""The platform with the real job (tasrp.training.job.execute_batch) on the smoke grid, CPU.
 
 - `tasrp run` -> `tasrp status` -> `tasrp export` through the entry point; running the grid
   again redoes nothing.
