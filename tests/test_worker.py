@@ -545,3 +545,21 @@ def test_auto_batch_fills_the_gpus_free_memory_up_to_21(monkeypatch):
     assert batch_size.auto_batch_size(config, gpu(50)) == 1  # one run is always tried
     assert batch_size.auto_batch_size(config, Device("gpu", None)) == 1  # no statistics
     assert batch_size.auto_batch_size(config, Device("cpu", {"bytes_limit": 10**12})) == 1
+
+
+def test_a_run_whose_config_cannot_be_rebuilt_fails_alone_for_good(db, db_target, tmp_path):
+    enqueue_grid(db, tiny_grid(seeds="[0, 1, 2]", max_attempts=3))
+    with db.session() as session:  # a config this code cannot rebuild, leading the queue
+        session.execute(update(Run).where(Run.id == 1).values(config_json='{"algorithm": 1}'))
+    batches = []
+
+    def batch(configs, contexts, on_outcome=None):
+        batches.append([ctx.lease.run_id for ctx in contexts])
+        for config, ctx in zip(configs, contexts, strict=True):
+            _complete(config, ctx)
+        return [None] * len(configs)
+
+    summary = run_worker(_options(db_target, tmp_path, batch=3), execute_batch=batch)
+    assert batches == [[2, 3]] and (summary.failed, summary.done) == ([1], [2, 3])
+    assert (_run(db, 1).status, _run(db, 1).attempts) == ("failed", 1)
+    assert "cannot rebuild the run config" in _run(db, 1).error
