@@ -265,7 +265,7 @@ def test_checkpoint_is_atomic_and_refuses_mismatches(trainer, tmp_path, monkeypa
     assert path.read_bytes() == original
     assert sorted(p.name for p in path.parent.iterdir()) == ["run.ckpt"]
 
-    other = Trainer(tiny_config("tasrp-no-cost"))
+    other = Trainer(tiny_config("mappo"))  # an ablation's state is TASRP's ("Run batches")
     with pytest.raises(CheckpointError, match="does not match"):
         load_checkpoint(path, other.state_template())
     garbage = tmp_path / "garbage.ckpt"

@@ -318,7 +318,10 @@ def make_train(config: RunConfig, env: Any = None) -> Callable[[Array], tuple[Tr
     num_iterations = config.train.num_iterations
 
     def train(key: Array) -> tuple[TrainState, Any]:
-        return program.run(program.init(key), num_iterations)
+        # Opaque to XLA as the Trainer's state argument is: constant settings folded into
+        # the program would make it another program than the chunked one.
+        settings = jax.lax.optimization_barrier(traced_settings(config))
+        return program.run(program.init(key, settings), num_iterations)
 
     return train
 
