@@ -36,10 +36,15 @@ def state_bytes(config: RunConfig) -> int:
     return sum(int(np.prod(x.shape)) * x.dtype.itemsize for x in leaves)
 
 
-@functools.lru_cache(maxsize=16)
 def run_memory_estimate(config: RunConfig) -> int:
-    """Estimated device bytes one more member of `config`'s batch needs."""
-    return int(state_bytes(batch_config(config)) * PEAK_PER_STATE_BYTES)
+    """Estimated device bytes one more member of `config`'s batch needs (computed once per
+    batch key)."""
+    return _batch_memory_estimate(batch_config(config))
+
+
+@functools.lru_cache(maxsize=16)
+def _batch_memory_estimate(batch: RunConfig) -> int:
+    return int(state_bytes(batch) * PEAK_PER_STATE_BYTES)
 
 
 def free_device_bytes(device: Any) -> int | None:

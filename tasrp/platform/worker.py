@@ -40,6 +40,7 @@ from tasrp.platform.queue import (
     experiment_id,
     fail_run,
     heartbeat,
+    queued_runs,
     record_provenance,
     release_run,
     report_progress,
@@ -381,6 +382,11 @@ def run_worker(
             if options.max_runs is not None:
                 left = options.max_runs - summary.handled
                 size = _at_most(limit, left)
+            if callable(size):
+                # The estimate builds the lead's Trainer: before the claim's transaction.
+                oldest = queued_runs(db, experiment=scope)[:1]
+                for _, config_json in oldest:
+                    size(config_json)
             leases = claim_batch(
                 db,
                 options.worker_id,
