@@ -72,14 +72,9 @@ def make_evaluation(trainer: Trainer):
     return evaluation_return
 
 
-# Known failures since issue 30's fidelity pass (docs/training.md "The learning test"): they
-# are strict, so either case passing again fails the suite and the mark must be removed.
+# Known failure since issue 30's fidelity pass (docs/training.md "The learning test"): it is
+# strict, so the case passing again fails the suite and the mark must be removed.
 FIDELITY_REGRESSIONS = {
-    "mappo": pytest.mark.xfail(
-        raises=AssertionError, strict=True,
-        reason="under the team reward and skrl's defaults MAPPO gains +1.3, not +4, in 160 "
-        "iterations",
-    ),
     "macpo": pytest.mark.xfail(
         raises=AssertionError, strict=True,
         reason="finite since the env's body-rate bound, but MACPO's cost-recovery steps lower "

@@ -239,7 +239,10 @@ def test_the_worker_makes_no_checkpoint_folder_from_a_crafted_hash(tmp_path):
         db=str(tmp_path / "queue.db"), worker_id="w", checkpoints=tmp_path / "a" / "ckpt",
         poll_seconds=0.1, capture_device=False, max_runs=1,
     )
-    run_worker(options, execute=lambda config, context: executed.append(config))
+    run_worker(
+        options,
+        execute_batch=lambda configs, contexts, on_outcome=None: executed.extend(configs) or [],
+    )
     with db.session(write=False) as session:
         run = session.get(Run, 1)
         assert (run.status, executed) == ("failed", [])
