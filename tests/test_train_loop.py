@@ -1,6 +1,7 @@
 """The chunked training loop on the real pursuit env at toy sizes: determinism, exact resume
 from a checkpoint, vmapped seeds, divergence errors, the curve cadence, policy extraction."""
 
+import dataclasses
 import gzip
 import os
 
@@ -22,8 +23,10 @@ from tasrp.training.train import (
     checkpoint_view,
     load_checkpoint,
     load_policy,
+    load_policy_file,
     make_train,
     save_checkpoint,
+    save_policy,
     seed_key,
 )
 
@@ -247,6 +250,31 @@ def test_policy_apply_is_the_deterministic_fused_mean(trainer, tmp_path):
     np.testing.assert_array_equal(
         np.asarray(trainer.policy_apply(from_file, obs)), np.asarray(action)
     )
+
+
+def test_a_policy_file_round_trips_and_refuses_another_configs_structure(trainer, tmp_path):
+    state, _ = trainer.run_chunk(trainer.init(seed_key(11)), 2)
+    params = trainer.policy_params(state)
+    path = save_policy(tmp_path / "run" / "policy.msgpack", params)
+    loaded = load_policy_file(path, trainer.config)
+    assert leaves_equal(loaded, params)
+    obs = state.env_state.obs[0]
+    np.testing.assert_array_equal(
+        np.asarray(trainer.policy_apply(loaded, obs)),
+        np.asarray(trainer.policy_apply(params, obs)),
+    )
+    whole = save_checkpoint(tmp_path / "whole.ckpt", state)
+    assert path.stat().st_size < whole.stat().st_size / 2  # parameters only, no env state
+    with pytest.raises(CheckpointError, match="does not match the policy of this mappo run"):
+        load_policy_file(path, tiny_config("mappo"))
+    config = trainer.config
+    wider = dataclasses.replace(
+        config, train=dataclasses.replace(config.train, hidden_sizes=(32, 16))
+    )
+    with pytest.raises(CheckpointError, match="does not match"):
+        load_policy_file(path, wider)
+    with pytest.raises(CheckpointError, match="does not match"):
+        load_policy_file(whole, trainer.config)  # a TrainState is not a policy
 
 
 def test_checkpoint_is_atomic_and_refuses_mismatches(trainer, tmp_path, monkeypatch):

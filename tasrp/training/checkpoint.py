@@ -4,6 +4,7 @@ The file holds the leaves in `jax.tree_util` order plus a fingerprint of every l
 shape and dtype; `load_checkpoint` rebuilds the pytree on the structure of
 a template (`like_state`, arrays or `jax.ShapeDtypeStruct`s) and refuses a file whose
 fingerprint differs. PRNG key arrays (typed keys) are stored as their key data. No pickle.
+A run's policy file (`tasrp.training.train.save_policy`) is this format of its PolicyParams.
 """
 
 from __future__ import annotations
@@ -60,8 +61,9 @@ def state_to_bytes(state: Any) -> bytes:
     return serialization.msgpack_serialize(payload)
 
 
-def state_from_bytes(data: bytes, like_state: Any) -> Any:
-    """Inverse of `state_to_bytes` on the structure of `like_state`."""
+def state_from_bytes(data: bytes, like_state: Any, what: str = "the training state") -> Any:
+    """Inverse of `state_to_bytes` on the structure of `like_state` (`what` names it in the
+    error on a mismatch)."""
     try:
         payload = serialization.msgpack_restore(data)
     except Exception as err:  # msgpack raises several unrelated types on garbage
@@ -71,7 +73,7 @@ def state_from_bytes(data: bytes, like_state: Any) -> Any:
     expected = fingerprint(like_state)
     if payload["fingerprint"] != expected:
         raise CheckpointError(
-            "checkpoint does not match the training state (different algorithm, sizes or "
+            f"checkpoint does not match {what} (different algorithm, sizes or "
             f"library versions): file {payload['fingerprint'][:12]}, expected {expected[:12]}"
         )
     template, treedef = jax.tree_util.tree_flatten(like_state)
@@ -104,6 +106,8 @@ def save_checkpoint(path: str | os.PathLike[str], state: Any) -> Path:
     return path
 
 
-def load_checkpoint(path: str | os.PathLike[str], like_state: Any) -> Any:
+def load_checkpoint(
+    path: str | os.PathLike[str], like_state: Any, what: str = "the training state"
+) -> Any:
     """Read a checkpoint written by `save_checkpoint` onto the structure of `like_state`."""
-    return state_from_bytes(Path(path).read_bytes(), like_state)
+    return state_from_bytes(Path(path).read_bytes(), like_state, what)

@@ -44,7 +44,7 @@ from tasrp.algos.rollout import (
 )
 from tasrp.algos.running_stats import RunningStats, normalize
 from tasrp.algos.tasrp import TasrpSwitches, tasrp_switches
-from tasrp.config import RunConfig, batch_key
+from tasrp.config import RunConfig, batch_config, batch_key
 from tasrp.env.observation import observation_noise_std
 from tasrp.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from tasrp.training.training_curves import CurveWindow, advance_window, curve_rows, init_window
@@ -62,9 +62,12 @@ __all__ = [
     "curve_rows",
     "load_checkpoint",
     "load_policy",
+    "load_policy_file",
     "make_policy_apply",
     "make_train",
+    "policy_template",
     "save_checkpoint",
+    "save_policy",
     "seed_key",
     "traced_settings",
 ]
@@ -340,11 +343,37 @@ def make_policy_apply(config: RunConfig) -> Callable[[PolicyParams, Array], Arra
     return jax.jit(policy_apply)
 
 
+def _state_template(config: RunConfig) -> TrainState:
+    """Shapes and dtypes of a run's TrainState, that of its batch program
+    (`batch_config(config)`, on which the job trains every run), computed without running."""
+    return jax.eval_shape(TrainingProgram(batch_config(config)).init, seed_key(0))
+
+
 def load_policy(path: Any, config: RunConfig) -> PolicyParams:
     """The evaluation policy of a single-run checkpoint written by `save_checkpoint`."""
-    template = jax.eval_shape(TrainingProgram(config).init, seed_key(0))
-    state = load_checkpoint(path, template)
-    return PolicyParams(state.learner.actor_params, state.normalizers.obs)
+    return Trainer.policy_params(load_checkpoint(path, _state_template(config)))
+
+
+def policy_template(config: RunConfig) -> PolicyParams:
+    """Shapes and dtypes of the evaluation policy a run of `config` trains."""
+    return Trainer.policy_params(_state_template(config))
+
+
+def save_policy(path: Any, params: PolicyParams) -> Any:
+    """Write a run's evaluation policy (actor parameters and observation statistics) as a
+    policy file: the checkpoint format (`tasrp.training.checkpoint`) of the PolicyParams
+    pytree, written atomically. Returns the path."""
+    return save_checkpoint(path, params)
+
+
+def load_policy_file(path: Any, config: RunConfig) -> PolicyParams:
+    """The policy file at `path` (`save_policy`) of a run of `config`.
+
+    Raises CheckpointError (one line) on a file that is not a policy file or whose
+    structure (algorithm, layer sizes) is not that of `config`'s policy; OSError when it
+    cannot be read."""
+    what = f"the policy of this {config.algorithm} run's config"
+    return load_checkpoint(path, policy_template(config), what)
 
 
 def _first_divergence(
