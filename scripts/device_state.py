@@ -8,8 +8,9 @@ checkpoints of unfinished runs, packed into one file under $OUT and carried into
 
 The work folder has the same path in every command, so the artifact paths the workers
 recorded stay valid. Packing keeps the database (with its WAL folded in), every file of
-unfinished runs (their `latest.msgpack` resumes them) and the trajectory files of done runs;
-it drops the final training states of done runs (not needed to resume, report or merge).
+unfinished runs (their `latest.msgpack` resumes them) and the trajectory and policy files of
+done runs; it drops the final training states of done runs (not needed to resume, report or
+merge).
 An unfinished run's checkpoint is about 9 MB at 1,024 envs, 4.1 MB compressed (the physics
 the next step recomputes is zeroed, `tasrp.training.train.checkpoint_view`), so a seed group
 of three in flight does not fit the device tool's 16 MiB per returned file: an archive larger than

@@ -22,9 +22,13 @@ from typing import Any, Protocol, runtime_checkable
 from tasrp.config import VALIDATION_SCENARIOS
 
 # The artifact kinds a run records through `JobContext.write_artifact`: its final checkpoint,
-# and one evaluation trajectory per validation scenario (read back by reports and `tasrp merge`).
+# its final evaluation policy (re-evaluated by `tasrp evaluate`), and one evaluation
+# trajectory per validation scenario (read back by reports); `tasrp db merge` carries the
+# policy and the trajectories.
 CHECKPOINT_ARTIFACT = "checkpoint"
+POLICY_ARTIFACT = "policy"
 TRAJECTORY_ARTIFACT = "trajectory"
+ARTIFACT_KINDS = (CHECKPOINT_ARTIFACT, POLICY_ARTIFACT, TRAJECTORY_ARTIFACT)
 
 _HASH_CHUNK = 1 << 20
 

@@ -20,9 +20,10 @@ from entrypoint import SMOKE_GRID
 from tasrp.config import batch_config, make_run_config
 from tasrp.contract import EvaluationRow, JobContext, JobStopped
 from tasrp.platform.grid import expand, load_grid
-from tasrp.training.evaluate import evaluate_checkpoint
+from tasrp.training.evaluate import evaluate_checkpoint, evaluate_policy_file
 from tasrp.training.job import (
     CHECKPOINT_NAME,
+    POLICY_NAME,
     Throughput,
     _cached_trainer,
     batch_trainer,
@@ -162,12 +163,16 @@ def test_run_writes_curves_checkpoint_evaluations_and_artifacts(uninterrupted):
     ]
     assert all(r.instances == INSTANCES for r in ctx.evaluations)
     kinds = sorted(kind for kind, _ in ctx.artifacts)
-    assert kinds == ["checkpoint"] + ["trajectory"] * len(SCENARIOS)
+    assert kinds == ["checkpoint", "policy"] + ["trajectory"] * len(SCENARIOS)
     for kind, path in ctx.artifacts:
         if kind == "trajectory":
             trajectory = load_trajectory(path)
             assert path.name == f"trajectory-{trajectory.scenario}.npz"
             assert trajectory.uav_pos.shape[1:] == (2, 3)
+        elif kind == "policy":
+            assert path == ctx.checkpoint_dir / POLICY_NAME
+            # the final state's policy: it re-evaluates to the recorded rows
+            assert evaluate_policy_file(CONFIG, path).rows == ctx.evaluations
         else:
             assert path == ctx.checkpoint_dir / CHECKPOINT_NAME
     assert ctx.calls[-2:] == ["evaluations", "heartbeat"]
@@ -283,7 +288,7 @@ def test_a_batch_trains_each_member_as_it_would_train_alone(
             (r.scenario, r.round) for r in alone.evaluations
         ]
         kinds = sorted(kind for kind, _ in member.artifacts)
-        assert kinds == ["checkpoint"] + ["trajectory"] * len(SCENARIOS)
+        assert kinds == ["checkpoint", "policy"] + ["trajectory"] * len(SCENARIOS)
         assert all(path.parent == member.checkpoint_dir for _, path in member.artifacts)
     assert (1, 2) in _cached_trainer(batch_config(CONFIG)).sizes_run  # the batch of two
     seed3, seed4 = (leaves(final_state(m.checkpoint_dir)) for m in group)

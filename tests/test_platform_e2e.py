@@ -79,7 +79,7 @@ def test_run_status_export_on_the_smoke_grid(smoke_run):
     )
     assert details["device_kind"] == "cpu" and details["git_commit"]
     assert "jax" in details["package_versions"]
-    assert {a["kind"] for a in details["artifacts"]} >= {"checkpoint", "trajectory"}
+    assert {a["kind"] for a in details["artifacts"]} == {"checkpoint", "policy", "trajectory"}
 
     again = _tasrp("run", str(SMOKE_GRID), "--db", "results.db", "--json", cwd=tmp_path)
     assert again.returncode == 0, again.stderr[-3000:]
@@ -182,5 +182,6 @@ def test_sigkilled_worker_is_replaced_and_the_run_resumes_from_its_checkpoint(tm
     )
     kinds = [kind for kind, _, _ in artifacts]
     assert kinds.count("checkpoint") == 1 and kinds.count("trajectory") == len(SCENARIOS)
+    assert kinds.count("policy") == 1
     stored_checkpoint = next(sha for kind, _, sha in artifacts if kind == "checkpoint")
     assert stored_checkpoint == saved[0]

@@ -79,7 +79,7 @@ def db_merge(
         Path, typer.Option(help="The source's checkpoint folder (<config_hash>/ per run).")
     ] = Path("checkpoints"),
     artifacts: Annotated[
-        Path, typer.Option(help="Where the merged runs' trajectory files are copied.")
+        Path, typer.Option(help="Where the merged runs' policy and trajectory files are copied.")
     ] = Path("registry/artifacts"),
     prefer: Annotated[
         MergePrefer | None,
@@ -90,9 +90,9 @@ def db_merge(
     ] = None,
     as_json: JsonOption = False,
 ) -> None:
-    """Copy the finished runs of SOURCE, with their curves, evaluations and trajectories,
-    into --into (created if missing). Runs already done there are left alone, so merging
-    twice changes nothing. Trajectory paths are stored relative to the current folder.
+    """Copy the finished runs of SOURCE, with their curves, evaluations, trajectories and
+    policies, into --into (created if missing). Runs already done there are left alone, so
+    merging twice changes nothing. Artifact paths are stored relative to the current folder.
     The whole source is checked first: on any problem nothing is written (exit 2 for a
     bad source or a conflict, 1 for an unreadable one).
 

@@ -3,11 +3,11 @@ committed results database.
 
 Only runs that are `done` move: their row (provenance, wall time, throughput), attempts
 (each claim's worker, commit, device and time), curves, evaluations, experiment
-memberships, and their `trajectory` artifacts, whose files are copied into
-`artifact_dir/<config_hash>/` and recorded by a path relative to `artifact_root` (the
-folder `tasrp report` runs from), so the target needs no GPU machine's paths. Final
-training-state checkpoints are not carried (large, and most of each is env state); a
-merged run keeps its policy only in the device session's own checkpoint folder.
+memberships, and their `policy` and `trajectory` artifacts (`CARRIED_KINDS`), whose files
+are copied into `artifact_dir/<config_hash>/` and recorded by a path relative to
+`artifact_root` (the folder `tasrp report` and `tasrp evaluate` run from), so the target
+needs no GPU machine's paths. Final training-state checkpoints are not carried (large, and
+most of each is env state): the policy file is what a merged run keeps to be re-evaluated.
 
 A run is identified by its config hash. A done run already in the target is left alone, so
 merging the same source twice changes nothing; a target run that is not done (queued by a
@@ -33,7 +33,7 @@ from typing import Any, Literal
 from sqlalchemy.exc import DatabaseError
 
 from tasrp.config import is_config_hash
-from tasrp.contract import CHECKPOINT_ARTIFACT, TRAJECTORY_ARTIFACT, file_sha256
+from tasrp.contract import ARTIFACT_KINDS, POLICY_ARTIFACT, TRAJECTORY_ARTIFACT, file_sha256
 from tasrp.store.database import Database
 from tasrp.store.merge_queries import (
     add_to_experiments,
@@ -50,7 +50,8 @@ from tasrp.store.merge_queries import (
     update_experiment,
 )
 
-ARTIFACT_KINDS = (CHECKPOINT_ARTIFACT, TRAJECTORY_ARTIFACT)
+# The artifact kinds whose files a merge copies (the checkpoint's row and file stay behind).
+CARRIED_KINDS = (POLICY_ARTIFACT, TRAJECTORY_ARTIFACT)
 Prefer = Literal["source", "target"]
 
 
@@ -74,13 +75,13 @@ class MergeReport:
 
 @dataclass
 class SourceRun:
-    """One done source run, read and checked: its rows and its trajectory files."""
+    """One done source run, read and checked: its rows and its carried files."""
 
     columns: dict[str, Any]
     curves: list[dict[str, Any]]
     evaluations: list[dict[str, Any]]
     attempts: list[dict[str, Any]]
-    trajectories: list[tuple[dict[str, Any], Path, Path]]  # artifact row, source, destination
+    files: list[tuple[dict[str, Any], Path, Path]]  # artifact row, source, destination
     experiments: list[str]
 
     @property
@@ -115,7 +116,7 @@ def _relative(path: Path, root: Path) -> str:
         return str(path.resolve().relative_to(root.resolve()))
     except ValueError:
         raise MergeError(
-            f"{path} is not inside {root}: trajectory paths are stored relative to it"
+            f"{path} is not inside {root}: artifact paths are stored relative to it"
         ) from None
 
 
@@ -136,10 +137,10 @@ def _check_run(run: dict[str, Any]) -> None:
         )
 
 
-def _trajectory(
+def _carried_file(
     artifact: dict[str, Any], config_hash: str, source_checkpoints: Path, artifact_dir: Path
 ) -> tuple[dict[str, Any], Path, Path]:
-    """A trajectory file's row (`artifact`, without ids), where the worker left it
+    """A carried file's row (`artifact`, without ids), where the worker left it
     (`source_checkpoints/<hash>/<name>`, wherever the source machine kept it) and where it
     goes (`artifact_dir/<hash>/<name>`)."""
     name = Path(str(artifact["path"])).name
@@ -151,7 +152,7 @@ def _trajectory(
     if not _inside(destination, artifact_dir):  # e.g. a symlinked <hash> folder
         raise MergeRefusedError(f"{label}: {destination} resolves outside {artifact_dir}")
     if not source.is_file():
-        raise MergeError(f"{label}: trajectory file {source} is missing")
+        raise MergeError(f"{label}: {artifact['kind']} file {source} is missing")
     if file_sha256(source) != artifact["sha256"]:
         raise MergeError(f"{label}: {source} differs from its recorded sha256")
     return artifact, source, destination
@@ -205,15 +206,15 @@ def _read_source(
             raise MergeRefusedError(
                 f"source run {run_id}: artifact kinds {unknown} are not among {ARTIFACT_KINDS}"
             )
-        trajectories = [
-            _trajectory(a, config_hash, source_checkpoints, artifact_dir)
+        files = [
+            _carried_file(a, config_hash, source_checkpoints, artifact_dir)
             for a in artifacts
-            if a["kind"] == TRAJECTORY_ARTIFACT
+            if a["kind"] in CARRIED_KINDS
         ]
         columns = {key: value for key, value in run.items() if key != "id"}
         plan.runs.append(
             SourceRun(
-                columns, rows["curves"], rows["evaluations"], rows["attempts"], trajectories,
+                columns, rows["curves"], rows["evaluations"], rows["attempts"], files,
                 members.get(run_id, []),
             )
         )
@@ -261,11 +262,11 @@ def _check_target(plan: MergePlan, target: Database, prefer: Prefer | None) -> d
 
 
 def _copy_files(runs: list[SourceRun]) -> list[Path]:
-    """Copy the runs' trajectories; on a failure remove what this call created, then raise."""
+    """Copy the runs' carried files; on a failure remove what this call created, then raise."""
     created: list[Path] = []
     try:
         for run in runs:
-            for _, source, destination in run.trajectories:
+            for _, source, destination in run.files:
                 if not destination.exists():
                     created.append(destination)
                 destination.parent.mkdir(parents=True, exist_ok=True)
@@ -273,13 +274,13 @@ def _copy_files(runs: list[SourceRun]) -> list[Path]:
     except OSError as err:
         for path in created:
             path.unlink(missing_ok=True)
-        raise MergeError(f"cannot copy a trajectory file: {err}") from None
+        raise MergeError(f"cannot copy an artifact file: {err}") from None
     return created
 
 
 def merge_into(plan: MergePlan, target: Database, prefer: Prefer | None = None) -> MergeReport:
     """Write a checked plan into `target`: conflicts first (nothing written if any), then the
-    experiments, the trajectory files, and one transaction per run, so an interrupted merge
+    experiments, the carried files, and one transaction per run, so an interrupted merge
     leaves whole runs only."""
     conflicts = _check_target(plan, target, prefer)
     replace = {h for h, side in conflicts.items() if side == "source"}
@@ -309,7 +310,7 @@ def merge_into(plan: MergePlan, target: Database, prefer: Prefer | None = None) 
         written = set(report.merged)
         for run in todo:
             if run.config_hash not in written:
-                for _, _, destination in run.trajectories:
+                for _, _, destination in run.files:
                     if destination in created:
                         destination.unlink(missing_ok=True)
         raise
@@ -334,7 +335,7 @@ def _write_runs(
                 delete_run(session, existing["id"])
             run_id = insert_run(session, run.columns)
             insert_run_rows(session, run_id, run.curves, run.evaluations, run.attempts)
-            for artifact, _, destination in run.trajectories:
+            for artifact, _, destination in run.files:
                 insert_artifact(
                     session, run_id, artifact | {"path": _relative(destination, artifact_root)}
                 )

@@ -321,3 +321,13 @@ def evaluate_checkpoint(
 
     policy_params = load_policy(checkpoint_path, config)
     return evaluate_policy(config, policy_params, make_policy_apply(config))
+
+
+def evaluate_policy_file(
+    config: RunConfig, policy_path: str | os.PathLike[str]
+) -> EvaluationResult:
+    """`evaluate_policy` of `config.eval` on the policy file (`save_policy`) of a run of
+    `config`; raises CheckpointError on a file that is not that run's policy."""
+    from tasrp.training.train import load_policy_file, make_policy_apply
+
+    return evaluate_policy(config, load_policy_file(policy_path, config), make_policy_apply(config))

@@ -3,8 +3,8 @@ equal `tasrp.config.batch_key` as one vmapped program (a single run is a batch o
 each member through its own context (the contract of tasrp.contract).
 
     train in chunks -> after each: curves, checkpoint (atomic), heartbeat, progress, stop?
-    -> evaluate (tasrp.training.evaluate) -> trajectories and the final checkpoint as artifacts
-    -> evaluation rows
+    -> evaluate (tasrp.training.evaluate) -> the final checkpoint, the policy and the
+    trajectories as artifacts -> evaluation rows
 
 The members differ only in the fields the program takes as traced values (seed, noise
 stds, TASRP's ablation switches: docs/training.md "Run batches"); their states are stacked
@@ -13,7 +13,9 @@ progress, evaluation and outcome.
 
 Files in `ctx.checkpoint_dir`: `latest.msgpack` (the member's whole TrainState,
 `tasrp.training.checkpoint`; its iteration and PRNG key make a resumed run continue exactly
-as an uninterrupted one) and `trajectory-<scenario>.npz` (`tasrp.trajectory.save_trajectory`).
+as an uninterrupted one), `policy.msgpack` (its final evaluation policy,
+`tasrp.training.train.save_policy`: what `tasrp evaluate` re-evaluates) and
+`trajectory-<scenario>.npz` (`tasrp.trajectory.save_trajectory`).
 Everything reaches the database only through `ctx`; the worker records wall time and
 outcome itself. See docs/evaluation.md ("The job") and docs/platform.md ("Run batches").
 """
@@ -32,6 +34,7 @@ import numpy as np
 from tasrp.config import RunConfig, batch_config, batch_key
 from tasrp.contract import (
     CHECKPOINT_ARTIFACT,
+    POLICY_ARTIFACT,
     TRAJECTORY_ARTIFACT,
     JobContext,
     JobStopped,
@@ -39,12 +42,14 @@ from tasrp.contract import (
 )
 from tasrp.training.evaluate import EvaluationResult, evaluate_policies
 from tasrp.training.train import (
+    PolicyParams,
     Trainer,
     TrainingDivergedError,
     TrainState,
     checkpoint_view,
     load_checkpoint,
     save_checkpoint,
+    save_policy,
 )
 from tasrp.trajectory import save_trajectory
 
@@ -52,6 +57,7 @@ from tasrp.trajectory import save_trajectory
 OnOutcome = Callable[[int, "BaseException | None"], None]
 
 CHECKPOINT_NAME = "latest.msgpack"
+POLICY_NAME = "policy.msgpack"
 # Saving after every chunk would spend much of a run on disk writes (a TrainState is
 # megabytes, a chunk about a second: docs/BENCHMARKS.md "Measurements cited by code
 # comments"); a chunk is saved when this much time has passed since the last save, before
@@ -61,6 +67,10 @@ CHECKPOINT_EVERY_S = 60.0
 
 def checkpoint_path(checkpoint_dir: Path) -> Path:
     return Path(checkpoint_dir) / CHECKPOINT_NAME
+
+
+def policy_path(checkpoint_dir: Path) -> Path:
+    return Path(checkpoint_dir) / POLICY_NAME
 
 
 def trajectory_path(checkpoint_dir: Path, scenario: str) -> Path:
@@ -293,8 +303,9 @@ def _evaluate_members(
 ) -> list[BaseException | None]:
     """Evaluate trained members that differ only in seed (one policy, one env, one
     evaluation protocol) together (`tasrp.training.evaluate.evaluate_policies`, one vmapped
-    program per scenario) and record each via its ctx: the final checkpoint and one
-    trajectory per scenario as artifacts, then every (scenario, round) of its `config.eval`.
+    program per scenario) and record each via its ctx: the final checkpoint, the policy
+    file and one trajectory per scenario as artifacts, then every (scenario, round) of its
+    `config.eval`.
 
     Returns per member None (recorded) or the exception that ended it: JobStopped for all
     if any `ctx.should_stop()` before the evaluation (training is complete and saved), an
@@ -304,26 +315,24 @@ def _evaluate_members(
         stopped = JobStopped("stopped before the evaluation (training complete and saved)")
         return [stopped for _ in contexts]
     trainer = batch_trainer(configs[0])
+    policies = [trainer.policy_params(s) for s in states]
     try:
-        results = evaluate_policies(
-            configs[0],
-            [trainer.policy_params(s) for s in states],
-            trainer.member_policy_apply(configs[0]),
-        )
+        results = evaluate_policies(configs[0], policies, trainer.member_policy_apply(configs[0]))
     except Exception as err:
         return [err for _ in contexts]
     outcomes: list[BaseException | None] = []
-    for ctx, result in zip(contexts, results, strict=True):
+    for ctx, result, policy in zip(contexts, results, policies, strict=True):
         try:
-            _record_evaluation(ctx, result)
+            _record_evaluation(ctx, result, policy)
             outcomes.append(None)
         except Exception as err:
             outcomes.append(err)
     return outcomes
 
 
-def _record_evaluation(ctx: JobContext, result: EvaluationResult) -> None:
+def _record_evaluation(ctx: JobContext, result: EvaluationResult, policy: PolicyParams) -> None:
     ctx.write_artifact(CHECKPOINT_ARTIFACT, checkpoint_path(ctx.checkpoint_dir))
+    ctx.write_artifact(POLICY_ARTIFACT, save_policy(policy_path(ctx.checkpoint_dir), policy))
     for scenario, trajectory in result.trajectories.items():
         written = save_trajectory(trajectory_path(ctx.checkpoint_dir, scenario), trajectory)
         ctx.write_artifact(TRAJECTORY_ARTIFACT, written)

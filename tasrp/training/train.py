@@ -24,7 +24,9 @@ See docs/training.md for the design.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import jax
@@ -359,14 +361,14 @@ def policy_template(config: RunConfig) -> PolicyParams:
     return Trainer.policy_params(_state_template(config))
 
 
-def save_policy(path: Any, params: PolicyParams) -> Any:
+def save_policy(path: str | os.PathLike[str], params: PolicyParams) -> Path:
     """Write a run's evaluation policy (actor parameters and observation statistics) as a
     policy file: the checkpoint format (`tasrp.training.checkpoint`) of the PolicyParams
     pytree, written atomically. Returns the path."""
     return save_checkpoint(path, params)
 
 
-def load_policy_file(path: Any, config: RunConfig) -> PolicyParams:
+def load_policy_file(path: str | os.PathLike[str], config: RunConfig) -> PolicyParams:
     """The policy file at `path` (`save_policy`) of a run of `config`.
 
     Raises CheckpointError (one line) on a file that is not a policy file or whose
