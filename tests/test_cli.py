@@ -208,7 +208,7 @@ def test_a_bad_batch_is_one_line_of_bad_input_and_leaves_the_database_alone(
 
 @pytest.mark.parametrize(
     "command",
-    [[], ["run"], ["worker"], ["status"], ["export"], ["runs"], ["runs", "list"],
+    [[], ["run"], ["worker"], ["status"], ["export"], ["evaluate"], ["runs"], ["runs", "list"],
      ["runs", "show"], ["db"], ["db", "upgrade"], ["db", "current"]],
 )
 def test_help_of_every_command_carries_an_example(command):

@@ -3,6 +3,7 @@ device commands (scripts/device_state.py), on the session's real smoke-grid run.
 
 from __future__ import annotations
 
+import json
 import shutil
 import sqlite3
 import subprocess
@@ -11,7 +12,7 @@ from pathlib import Path
 
 import pytest
 from devicestate import device_state
-from entrypoint import ROOT, TASRP
+from entrypoint import ROOT, TASRP, run_tasrp
 
 from tasrp.report.data import load_report_data
 
@@ -69,9 +70,22 @@ def test_merge_copies_done_runs_with_their_results_once(source, tmp_path):
         ).fetchall()
     assert members == [("smoke", 2)]
     assert attempts == [("done", "cpu", 1)] * 2
-    assert len(paths) == 6 and all(p.startswith("registry/artifacts/") for p in paths)
+    assert len(paths) == 8 and all(p.startswith("registry/artifacts/") for p in paths)
+    policies = sorted(project / p for p in paths if p.endswith("/policy.msgpack"))
+    assert [p.parent.name for p in policies] == sorted(counts(target, "evaluations"))
+    for policy in policies:
+        assert policy.read_bytes() == (source / "checkpoints" / policy.parent.name /
+                                       "policy.msgpack").read_bytes()
     report = load_report_data(f"sqlite:///{target}", artifact_root=project)
     assert len(report.trajectories) == 6 and not report.trajectory_problems
+    # the merged run's policy, found by its relative path, re-evaluates to its record
+    # (the suite's environment: its XLA flags are those the smoke run was evaluated under)
+    evaluated = run_tasrp("evaluate", "1", "--db", "registry/results.db", "--rounds", "1",
+                          "--json", cwd=project, timeout=900)
+    assert evaluated.returncode == 0, evaluated.stderr[-3000:]
+    result = json.loads(evaluated.stdout)
+    assert Path(result["policy"]).resolve() in {p.resolve() for p in policies}
+    assert [r["comparison"] for r in result["rows"]] == ["equal"] * 3
 
     again = tasrp(*args, cwd=project)
     assert again.returncode == 0, again.stderr
@@ -121,6 +135,7 @@ def test_device_state_round_trip_keeps_resumable_state_and_drops_final_states(so
     done_finals = [n for n in names if n.endswith("latest.msgpack") and "f" * 64 not in n]
     assert done_finals == []
     assert sum(n.endswith(".npz") for n in names) == 6 and "tasrp.db" in names
+    assert sum(n.endswith("/policy.msgpack") for n in names) == 2  # what re-evaluates them
 
     work = tmp_path / "work"
     device_state.unpack(archive, work)

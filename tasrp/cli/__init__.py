@@ -17,7 +17,7 @@ from typing import Annotated, Any
 
 import typer
 
-from tasrp.cli import database, results, work
+from tasrp.cli import database, evaluate, results, work
 from tasrp.cli.common import (
     EXIT_BAD_INPUT,
     EXIT_FAILED,
@@ -118,6 +118,7 @@ app.command()(work.status)
 runs_app.command("list")(results.runs_list)
 runs_app.command("show")(results.runs_show)
 app.command()(results.export)
+app.command()(evaluate.evaluate)
 db_app.command("upgrade")(database.db_upgrade)
 db_app.command("current")(database.db_current)
 db_app.command("merge")(database.db_merge)
