@@ -25,8 +25,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import select
-
 from tasrp.config import (
     TEST_PROTOCOL,
     VALIDATION_PROTOCOL,
@@ -36,9 +34,8 @@ from tasrp.config import (
     config_from_json,
 )
 from tasrp.contract import POLICY_ARTIFACT, file_sha256
-from tasrp.platform.export import EVALUATION_COLUMNS, find_run
 from tasrp.store.database import Database
-from tasrp.store.schema import Artifact, Evaluation, Run
+from tasrp.store.export_queries import EVALUATION_COLUMNS, find_run, run_record
 
 # The metrics of a round, in the order the export writes them (`extras` last).
 METRICS = EVALUATION_COLUMNS[EVALUATION_COLUMNS.index("instances") + 1:]
@@ -80,16 +77,10 @@ def find_policy(db: Database, run_ref: str, artifact_root: Path) -> StoredPolicy
         raise ReevaluationError(
             f"no run {run_ref!r} (give an id or a unique config-hash prefix)"
         )
-    with db.session(write=False) as session:
-        run = session.get(Run, run_id)
-        assert run is not None, "find_run returned an existing id"
-        artifacts = session.scalars(
-            select(Artifact).where(Artifact.run_id == run_id, Artifact.kind == POLICY_ARTIFACT)
-        ).all()
-        evaluations = session.scalars(
-            select(Evaluation).where(Evaluation.run_id == run_id)
-        ).all()
-        config_hash, config_json, status = run.config_hash, run.config_json, run.status
+    record = run_record(db, run_id)
+    run = record["run"]
+    config_hash, config_json, status = run["config_hash"], run["config_json"], run["status"]
+    artifacts = [a for a in record["artifacts"] if a["kind"] == POLICY_ARTIFACT]
     label = f"run {run_id} ({config_hash[:12]})"
     if not artifacts:
         why = (
@@ -100,16 +91,16 @@ def find_policy(db: Database, run_ref: str, artifact_root: Path) -> StoredPolicy
     if len(artifacts) > 1:
         raise ReevaluationError(f"{label} records {len(artifacts)} policy artifacts, not one")
     [artifact] = artifacts
-    stored = Path(artifact.path)
+    stored = Path(artifact["path"])
     path = stored if stored.is_absolute() else Path(artifact_root) / stored
     if not path.is_file():
         raise ReevaluationError(f"{label}: its policy file {path} is missing")
-    if file_sha256(path) != artifact.sha256:
+    if file_sha256(path) != artifact["sha256"]:
         raise ReevaluationError(f"{label}: its policy file {path} differs from its recorded sha256")
     recorded = {
-        (e.scenario, e.round): {"instances": e.instances}
-        | {metric: getattr(e, metric) for metric in METRICS}
-        for e in evaluations
+        (e["scenario"], e["round"]): {"instances": e["instances"]}
+        | {metric: e[metric] for metric in METRICS}
+        for e in record["evaluations"]
     }
     return StoredPolicy(run_id, config_hash, config_from_json(config_json), path, recorded)
 
