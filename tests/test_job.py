@@ -1,9 +1,11 @@
 """`execute_batch` on real tiny training runs, with a JobContext that records every call. A
 batch of one: curves, checkpoint, evaluation rows and artifacts, monotone progress, a stop
 after the first chunk resumed to the same final state, a finished run re-executed without
-training. Larger batches: members equal to the runs alone (a noisy member evaluated with its
-own noise), a stopped and resumed batch equal to the uninterrupted one, a partner at
-another iteration released untouched, a diverging member failing alone."""
+training, each scenario recorded before the next is evaluated (a lease lost there ends the
+evaluation). Larger batches: members equal to the runs alone (a noisy member evaluated with
+its own noise), each scenario recorded for every member before the next, a stopped and
+resumed batch equal to the uninterrupted one, a partner at another iteration released
+untouched, a diverging member failing alone."""
 
 import tasrp  # noqa: F401  (before jax: sets the CPU XLA flag)
 
@@ -18,9 +20,9 @@ import pytest
 from entrypoint import SMOKE_GRID
 
 from tasrp.config import batch_config, make_run_config
-from tasrp.contract import EvaluationRow, JobContext, JobStopped
+from tasrp.contract import EvaluationRow, JobContext, JobStopped, LeaseLost
 from tasrp.platform.grid import expand, load_grid
-from tasrp.training.evaluate import evaluate_checkpoint, evaluate_policy_file
+from tasrp.training.evaluate import ScenarioEvaluator, evaluate_checkpoint, evaluate_policy_file
 from tasrp.training.job import (
     CHECKPOINT_NAME,
     POLICY_NAME,
@@ -211,6 +213,61 @@ def test_finished_run_executed_again_only_evaluates(uninterrupted):
     assert ctx.evaluations == uninterrupted.evaluations
 
 
+@dataclass
+class OrderContext(RecordingContext):
+    """A RecordingContext that notes in `events` (shared with `note_evaluations`) each
+    scenario whose rows it is given; its `lose_at`-th write of rows raises LeaseLost."""
+
+    events: list[tuple[str, ...]] = field(default_factory=list)
+    name: str = ""
+    lose_at: int | None = None
+
+    def write_evaluations(self, rows):
+        writes = self.calls.count("evaluations") + 1
+        if writes == self.lose_at:
+            raise LeaseLost("taken away mid-evaluation")
+        super().write_evaluations(rows)
+        scenarios = dict.fromkeys(row.scenario for row in rows)  # in order, once each
+        self.events.extend(("written", self.name, scenario) for scenario in scenarios)
+
+
+def note_evaluations(monkeypatch, events: list[tuple[str, ...]]) -> None:
+    """Note ("evaluating", scenario) in `events` as each scenario's evaluation starts (its
+    initial states: the single and the group program alike)."""
+    initial_states = ScenarioEvaluator.initial_states
+
+    def noted(self, scenario):
+        events.append(("evaluating", scenario))
+        return initial_states(self, scenario)
+
+    monkeypatch.setattr(ScenarioEvaluator, "initial_states", noted)
+
+
+def test_each_scenario_is_recorded_before_the_next_is_evaluated(uninterrupted, monkeypatch):
+    events: list[tuple[str, ...]] = []
+    note_evaluations(monkeypatch, events)
+    ctx = OrderContext(uninterrupted.checkpoint_dir, events=events, name="run")
+    execute_run(CONFIG, ctx)  # trained already: evaluates only
+    assert events == [e for s in SCENARIOS for e in (("evaluating", s), ("written", "run", s))]
+    # checkpoint and policy first; then per scenario its trajectory, rows and a heartbeat
+    assert ctx.calls == ["artifact"] * 2 + ["artifact", "evaluations", "heartbeat"] * 3
+    assert ctx.evaluations == uninterrupted.evaluations
+
+
+def test_a_lease_lost_mid_evaluation_ends_it_before_the_next_scenario(
+    uninterrupted, monkeypatch
+):
+    events: list[tuple[str, ...]] = []
+    note_evaluations(monkeypatch, events)
+    ctx = OrderContext(uninterrupted.checkpoint_dir, events=events, name="run", lose_at=2)
+    [outcome] = execute_batch([CONFIG], [ctx])
+    assert isinstance(outcome, LeaseLost)
+    first, second, _ = SCENARIOS
+    # lost writing the second scenario: nobody is left to evaluate the third for
+    assert events == [("evaluating", first), ("written", "run", first), ("evaluating", second)]
+    assert ctx.evaluations == [r for r in uninterrupted.evaluations if r.scenario == first]
+
+
 def test_another_seed_reuses_the_compiled_trainer_and_trains_differently(
     stopped_and_resumed, tmp_path
 ):
@@ -293,6 +350,21 @@ def test_a_batch_trains_each_member_as_it_would_train_alone(
     assert (1, 2) in _cached_trainer(batch_config(CONFIG)).sizes_run  # the batch of two
     seed3, seed4 = (leaves(final_state(m.checkpoint_dir)) for m in group)
     assert not all(np.array_equal(x, y) for x, y in zip(seed3, seed4, strict=True))
+
+
+def test_a_batch_records_each_scenario_of_every_member_before_the_next(group, monkeypatch):
+    events: list[tuple[str, ...]] = []
+    note_evaluations(monkeypatch, events)
+    again = [
+        OrderContext(member.checkpoint_dir, events=events, name=str(seed))
+        for member, seed in zip(group, SEEDS, strict=True)
+    ]
+    assert execute_batch(GROUP_CONFIGS, again) == [None, None]  # trained: evaluates only
+    assert events == [
+        e for s in SCENARIOS for e in (("evaluating", s), ("written", "3", s), ("written", "4", s))
+    ]
+    for member, first in zip(again, group, strict=True):
+        assert member.evaluations == first.evaluations  # the group program, as before
 
 
 def test_a_stopped_and_resumed_batch_equals_the_uninterrupted_batch(

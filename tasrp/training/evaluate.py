@@ -15,6 +15,8 @@ per-instance `finished` mask freezes its statistics after that step.
     result.rows            # list[EvaluationRow], scenario-major, rounds ascending
     result.trajectories    # {scenario: Trajectory} (instance 0 of round 0)
     tasrp.trajectory.save_trajectory(path, result.trajectories["gate"])
+    for per_member in evaluate_scenarios(config, [params_a, params_b], policy_apply):
+        per_member[0].rows  # one scenario's rows of the first policy, evaluated on next()
 
 Metric definitions and the trajectory file format: docs/evaluation.md.
 """
@@ -23,7 +25,7 @@ from __future__ import annotations
 
 import functools
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -272,6 +274,50 @@ def _trajectory(
     )
 
 
+def evaluate_scenarios(
+    config: RunConfig, policy_params: Sequence[Any], policy_apply: PolicyApply
+) -> Iterator[list[EvaluationResult]]:
+    """The protocol of `config.eval` on the policies of runs that differ only in seed (one
+    per member, all of `config`'s policy, env and evaluation protocol), one scenario at a
+    time: yields, per scenario of `config.eval.scenarios` in order, one EvaluationResult
+    per member holding that scenario's rows (rounds ascending) and trajectory. A scenario
+    is evaluated only when the next value is asked for, so a caller can record each one
+    before the next runs.
+
+    A group of one runs its own program (`_rollout_program`), a larger group one vmapped
+    program per scenario (`_group_rollout_program`): member m's results are those of its
+    own program up to the order in which batched matmuls sum.
+    """
+    evaluator = ScenarioEvaluator(config, policy_apply)
+    members = len(policy_params)
+    stacked = None
+    if members > 1:
+        stacked = jax.tree.map(lambda *leaves: jnp.stack(leaves), *policy_params)
+    for scenario in config.eval.scenarios:
+        if stacked is None:
+            per_member = [evaluator.scenario(scenario, policy_params[0])]
+        else:
+            episodes, initial = evaluator.group_episodes(scenario, stacked, members)
+            per_member = [
+                evaluator.scenario_result(scenario, stats, path, initial)
+                for stats, path in episodes
+            ]
+        yield [EvaluationResult(rows, {scenario: trajectory}) for rows, trajectory in per_member]
+
+
+def evaluate_policies(
+    config: RunConfig, policy_params: Sequence[Any], policy_apply: PolicyApply
+) -> list[EvaluationResult]:
+    """`evaluate_scenarios` gathered: per member its rows (scenario-major, rounds ascending)
+    and one trajectory per scenario."""
+    results = [EvaluationResult([], {}) for _ in policy_params]
+    for per_member in evaluate_scenarios(config, policy_params, policy_apply):
+        for result, scenario_result in zip(results, per_member, strict=True):
+            result.rows.extend(scenario_result.rows)
+            result.trajectories.update(scenario_result.trajectories)
+    return results
+
+
 def evaluate_policy(
     config: RunConfig, policy_params: Any, policy_apply: PolicyApply
 ) -> EvaluationResult:
@@ -281,36 +327,8 @@ def evaluate_policy(
     `Trainer.policy_apply` (or `tasrp.training.train.make_policy_apply(config)`); the apply gets
     observations `[B, 2, 55]` and must return the mean action `[B, 2, 4]`.
     """
-    evaluator = ScenarioEvaluator(config, policy_apply)
-    rows: list[EvaluationRow] = []
-    trajectories: dict[str, Trajectory] = {}
-    for scenario in config.eval.scenarios:
-        scenario_rows, trajectory = evaluator.scenario(scenario, policy_params)
-        rows.extend(scenario_rows)
-        trajectories[scenario] = trajectory
-    return EvaluationResult(rows, trajectories)
-
-
-def evaluate_policies(
-    config: RunConfig, policy_params: Sequence[Any], policy_apply: PolicyApply
-) -> list[EvaluationResult]:
-    """`evaluate_policy` of the policies of runs that differ only in seed (one per member,
-    all of `config`'s policy, env and evaluation protocol) as one vmapped program per
-    scenario; a group of one
-    is `evaluate_policy` itself. Member m's result is that of `evaluate_policy` on its
-    policy, up to the order in which batched matmuls sum."""
-    if len(policy_params) == 1:
-        return [evaluate_policy(config, policy_params[0], policy_apply)]
-    stacked = jax.tree.map(lambda *leaves: jnp.stack(leaves), *policy_params)
-    evaluator = ScenarioEvaluator(config, policy_apply)
-    results = [EvaluationResult([], {}) for _ in policy_params]
-    for scenario in config.eval.scenarios:
-        per_member, initial = evaluator.group_episodes(scenario, stacked, len(policy_params))
-        for result, (stats, path) in zip(results, per_member, strict=True):
-            rows, trajectory = evaluator.scenario_result(scenario, stats, path, initial)
-            result.rows.extend(rows)
-            result.trajectories[scenario] = trajectory
-    return results
+    [result] = evaluate_policies(config, [policy_params], policy_apply)
+    return result
 
 
 def evaluate_checkpoint(

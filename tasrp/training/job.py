@@ -3,8 +3,8 @@ equal `tasrp.config.batch_key` as one vmapped program (a single run is a batch o
 each member through its own context (the contract of tasrp.contract).
 
     train in chunks -> after each: curves, checkpoint (atomic), heartbeat, progress, stop?
-    -> evaluate (tasrp.training.evaluate) -> the final checkpoint, the policy and the
-    trajectories as artifacts -> evaluation rows
+    -> the final checkpoint and the policy as artifacts -> evaluate (tasrp.training.evaluate)
+    one scenario at a time -> after each: its trajectory (an artifact), its evaluation rows
 
 The members differ only in the fields the program takes as traced values (seed, noise
 stds, TASRP's ablation switches: docs/training.md "Run batches"); their states are stacked
@@ -40,7 +40,7 @@ from tasrp.contract import (
     JobStopped,
     LeaseLost,
 )
-from tasrp.training.evaluate import EvaluationResult, evaluate_policies
+from tasrp.training.evaluate import EvaluationResult, evaluate_scenarios
 from tasrp.training.train import (
     PolicyParams,
     Trainer,
@@ -302,37 +302,55 @@ def _evaluate_members(
     configs: Sequence[RunConfig], contexts: Sequence[JobContext], states: Sequence[TrainState]
 ) -> list[BaseException | None]:
     """Evaluate trained members that differ only in seed (one policy, one env, one
-    evaluation protocol) together (`tasrp.training.evaluate.evaluate_policies`, one vmapped
-    program per scenario) and record each via its ctx: the final checkpoint, the policy
-    file and one trajectory per scenario as artifacts, then every (scenario, round) of its
-    `config.eval`.
+    evaluation protocol) together (`tasrp.training.evaluate.evaluate_scenarios`, one
+    vmapped program per scenario) and record each via its ctx: first the final checkpoint
+    and the policy file as artifacts, then, as soon as a scenario is evaluated and before
+    the next one runs, that scenario's trajectory (an artifact) and its rounds of
+    `config.eval` (so `tasrp status` shows which scenario is being evaluated).
 
     Returns per member None (recorded) or the exception that ended it: JobStopped for all
-    if any `ctx.should_stop()` before the evaluation (training is complete and saved), an
-    evaluation error for all, a recording error for that member alone.
+    if any `ctx.should_stop()` before the evaluation (training is complete and saved), a
+    recording error for that member alone (its later scenarios are not recorded; once no
+    member is left the evaluation stops), an evaluation error for the members still left.
     """
     if any(ctx.should_stop() for ctx in contexts):
         stopped = JobStopped("stopped before the evaluation (training complete and saved)")
         return [stopped for _ in contexts]
     trainer = batch_trainer(configs[0])
     policies = [trainer.policy_params(s) for s in states]
-    try:
-        results = evaluate_policies(configs[0], policies, trainer.member_policy_apply(configs[0]))
-    except Exception as err:
-        return [err for _ in contexts]
-    outcomes: list[BaseException | None] = []
-    for ctx, result, policy in zip(contexts, results, policies, strict=True):
+    outcomes: list[BaseException | None] = [None] * len(contexts)
+
+    def record(index: int, write: Callable[[], None]) -> None:
         try:
-            _record_evaluation(ctx, result, policy)
-            outcomes.append(None)
+            write()
         except Exception as err:
-            outcomes.append(err)
+            outcomes[index] = err
+
+    def nobody_left() -> bool:
+        return all(outcome is not None for outcome in outcomes)
+
+    for index, (ctx, policy) in enumerate(zip(contexts, policies, strict=True)):
+        record(index, functools.partial(_record_policy, ctx, policy))
+    scenarios = evaluate_scenarios(configs[0], policies, trainer.member_policy_apply(configs[0]))
+    try:
+        # Each next() evaluates one scenario: nothing is evaluated for nobody.
+        while not nobody_left() and (per_member := next(scenarios, None)) is not None:
+            for index, (ctx, result) in enumerate(zip(contexts, per_member, strict=True)):
+                if outcomes[index] is None:
+                    record(index, functools.partial(_record_scenario, ctx, result))
+    except Exception as err:
+        return [err if outcome is None else outcome for outcome in outcomes]
     return outcomes
 
 
-def _record_evaluation(ctx: JobContext, result: EvaluationResult, policy: PolicyParams) -> None:
+def _record_policy(ctx: JobContext, policy: PolicyParams) -> None:
+    """A trained member's final checkpoint and policy file, as artifacts."""
     ctx.write_artifact(CHECKPOINT_ARTIFACT, checkpoint_path(ctx.checkpoint_dir))
     ctx.write_artifact(POLICY_ARTIFACT, save_policy(policy_path(ctx.checkpoint_dir), policy))
+
+
+def _record_scenario(ctx: JobContext, result: EvaluationResult) -> None:
+    """One evaluated scenario of a member: its trajectory (an artifact), then its rounds."""
     for scenario, trajectory in result.trajectories.items():
         written = save_trajectory(trajectory_path(ctx.checkpoint_dir, scenario), trajectory)
         ctx.write_artifact(TRAJECTORY_ARTIFACT, written)
@@ -356,15 +374,16 @@ def execute_batch(
     harmless).
 
     Returns per member None when the run is complete (every (scenario, round) of its
-    `config.eval` written, the final checkpoint and one trajectory per scenario recorded as
-    artifacts), else the exception that ended it: JobStopped (give it back untouched: its
-    checkpoint is saved), TrainingDivergedError or LeaseLost for the member concerned (the
-    others then get JobStopped), an evaluation error for the members evaluated with it,
-    and any other training error (a ValueError for members of different batch keys) for
-    every member still in training. `on_outcome(index, outcome)` is called once per member
-    as soon as its outcome is final: members left out of the training before it starts,
-    the members that did not finish training when training ends, each evaluated member
-    after its evaluation.
+    `config.eval` written, each scenario's as soon as it is evaluated; the final
+    checkpoint, the policy and one trajectory per scenario recorded as artifacts), else the
+    exception that ended it: JobStopped (give it back untouched: its checkpoint is saved),
+    TrainingDivergedError or LeaseLost for the member concerned (the others then get
+    JobStopped), an evaluation error for the members evaluated with it (but a member whose
+    recording failed first gets that error), and any other training error (a ValueError
+    for members of different batch keys) for every member still in training.
+    `on_outcome(index, outcome)` is called once per member as soon as its outcome is final:
+    members left out of the training before it starts, the members that did not finish
+    training when training ends, each evaluated member after its evaluation.
     """
     reported: dict[int, BaseException | None] = {}
 
