@@ -4,6 +4,7 @@ the live display on a terminal; through the real entry point for both modes."""
 
 from __future__ import annotations
 
+import json
 import os
 import pty
 import select
@@ -14,8 +15,10 @@ import pytest
 from dbfixtures import claim_one, tiny_grid
 from entrypoint import SMOKE_GRID, TASRP, cli_env
 
+from tasrp.contract import EvaluationRow
 from tasrp.platform.progress import ProgressCadence, ProgressLines, progress_line, read_status
 from tasrp.platform.queue import complete_run, enqueue_grid, report_progress
+from tasrp.platform.results import write_evaluations
 from tasrp.store.database import open_database
 
 
@@ -35,9 +38,72 @@ def test_a_runs_phase_follows_what_its_worker_writes(tmp_path):
     assert phase() == "training"
     report_progress(db, lease, 1152, 1152, 50.0)
     assert phase() == "evaluating"
+    for scenario in ("random", "blocking", "gate"):  # the job writes one scenario at a time
+        write_evaluations(db, lease, rounds(scenario))
+        assert phase() == "evaluating"
     complete_run(db, lease, 3.0)
     assert phase() == "done"
     db.close()
+
+
+def rounds(scenario: str) -> list[EvaluationRow]:
+    """Both rounds of `tiny_grid`'s protocol on one scenario."""
+    return [
+        EvaluationRow(scenario=scenario, round=r, instances=8, success_rate=0.5,
+                      obstacle_crash_rate=0.0, boundary_crash_rate=0.0, inter_uav_collisions=0)
+        for r in (0, 1)
+    ]
+
+
+def test_the_scenario_being_evaluated_is_one_after_those_with_rows(tmp_path):
+    db = open_database(tmp_path / "p.db")
+    enqueue_grid(db, tiny_grid(name="demo", seeds="[0]"))  # evaluates 3 scenarios
+    lease = claim_one(db, "w")
+    report_progress(db, lease, 1152, 1152, 50.0)
+    shown = []
+    for scenario in ("random", "blocking", "gate"):
+        run = read_status(db).runs[0]
+        shown.append((run.evaluating_scenario, run.phase_text))
+        write_evaluations(db, lease, rounds(scenario))
+        write_evaluations(db, lease, rounds(scenario))  # written again (a resumed attempt)
+    run = read_status(db).runs[0]
+    shown.append((run.evaluating_scenario, run.phase_text))  # all written: the last
+    assert shown == [
+        (1, "evaluating scenario 1 of 3"), (2, "evaluating scenario 2 of 3"),
+        (3, "evaluating scenario 3 of 3"), (3, "evaluating scenario 3 of 3"),
+    ]
+    complete_run(db, lease, 3.0)
+    done = read_status(db).runs[0]
+    assert (done.phase_text, done.evaluating_scenario) == ("done", None)
+    db.close()
+
+
+def test_tasrp_status_shows_the_scenario_being_evaluated(tmp_path):
+    from typer.testing import CliRunner
+
+    from tasrp.cli import app
+
+    path = tmp_path / "p.db"
+    db = open_database(path)
+    enqueue_grid(db, tiny_grid(name="demo", seeds="[0]"))
+    lease = claim_one(db, "w")
+    report_progress(db, lease, 1152, 1152, 50.0)
+    write_evaluations(db, lease, rounds("random"))  # 1 of 3 scenarios written
+    printed: list[str] = []
+    ProgressLines("demo", printed.append).update(read_status(db), now=0.0)
+    db.close()
+    assert "run 1 mappo mixed clean s0: evaluating scenario 2 of 3 1.15k/1.15k env steps " \
+           "(100 %)" in printed
+    table = CliRunner().invoke(app, ["status", "--db", str(path)])
+    assert table.exit_code == 0, table.output
+    assert "evaluating scenario 2 of 3" in table.stdout
+    as_json = CliRunner().invoke(app, ["status", "--db", str(path), "--json"])
+    [run] = json.loads(as_json.stdout)["runs"]
+    assert (run["status"], run["phase"], run["phase_text"]) == (
+        "running", "evaluating", "evaluating scenario 2 of 3"
+    )
+    assert (run["evaluating_scenario"], run["evaluation_scenarios"]) == (2, 3)
+    assert run["scenarios_evaluated"] == 1
 
 
 def test_training_ends_at_the_budgets_whole_iterations(tmp_path):
@@ -98,12 +164,15 @@ def test_a_progress_line_names_phase_share_rate_and_eta():
 
 @pytest.fixture(scope="module")
 def one_run_grid(tmp_path_factory):
-    """The smoke grid with MAPPO only, and a compilation cache both modes share: the
-    suite's own when `make test` sets one (the smoke run already compiled this cell's
-    programs), else a fresh one (the second run loads the first one's programs)."""
+    """The smoke grid with MAPPO only and 3 evaluation rounds, and a compilation cache both
+    modes share: the suite's own when `make test` sets one (the smoke run already compiled
+    this cell's training programs), else a fresh one (the second run loads the first one's
+    programs). Its evaluation programs (3 rounds of 8 instances) are not the smoke run's:
+    the first run compiles them, so its evaluation lasts past a poll of the display."""
     folder = tmp_path_factory.mktemp("progress")
     text = SMOKE_GRID.read_text().replace("algorithm: [mappo, tasrp]", "algorithm: [mappo]")
-    assert "algorithm: [mappo]" in text
+    text = text.replace("rounds: 2", "rounds: 3")
+    assert "algorithm: [mappo]" in text and "rounds: 3" in text
     grid = folder / "one.yaml"
     grid.write_text(text.replace("name: smoke", "name: progress"))
     return grid, os.environ.get("JAX_COMPILATION_CACHE_DIR") or str(folder / "jax-cache")
@@ -124,11 +193,17 @@ def test_tasrp_run_without_a_terminal_prints_progress_lines(one_run_grid, smoke_
     )
     assert done.returncode == 0, done.stdout + done.stderr
     lines = done.stderr.splitlines()
-    assert any(line.startswith("run 1 mappo mixed clean s0: compiling 0/1.15k") for line in lines)
-    assert "run 1 mappo mixed clean s0: done 1.15k/1.15k env steps (100 %)" in lines
+    label = "run 1 mappo mixed clean s0"
+    assert any(line.startswith(f"{label}: compiling 0/1.15k") for line in lines)
+    assert any(line.startswith(f"{label}: evaluating scenario ") for line in lines)
+    assert f"{label}: done 1.15k/1.15k env steps (100 %)" in lines
     assert "progress: 1/1 runs finished" in lines
+    # The worker's log has every phase change: it sees each write itself.
     log = next((tmp_path / "logs").glob("*.log")).read_text()
-    assert "run 1: training 1.15k/1.15k env steps (100 %)" in log
+    assert f"{label}: compiling 0/1.15k env steps (0 %)" in log
+    for k in (1, 2, 3):
+        assert f"{label}: evaluating scenario {k} of 3 1.15k/1.15k env steps (100 %)" in log
+    assert f"{label}: done 1.15k/1.15k env steps (100 %)" in log
 
 
 @pytest.mark.slow

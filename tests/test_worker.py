@@ -99,6 +99,46 @@ def test_a_job_that_writes_no_evaluations_is_not_marked_done(db, db_target, tmp_
     assert "without 6 evaluation round(s): random round 0, random round 1" in run.error
 
 
+def test_the_worker_log_gets_a_line_at_each_phase_of_a_run(db, db_target, tmp_path, caplog):
+    """compiling when the attempt starts, training at the cadence, evaluating scenario k of
+    3 as each scenario starts, done at the end: `tasrp run`'s lines (run_line)."""
+    enqueue_grid(db, tiny_grid(seeds="[0]"))  # 384 env steps an iteration, 3 iterations
+
+    def trains_and_evaluates(config, ctx):
+        for step in (384, 768, 1152):
+            ctx.report_progress(step, 1152, 100.0)
+        for scenario in config.eval.scenarios:  # one at a time, as the job writes them
+            ctx.write_evaluations(_scenario_rounds(config, scenario))
+
+    caplog.set_level("INFO", logger="tasrp.platform.worker")
+    summary = run_worker(
+        _options(db_target, tmp_path), execute_batch=one_by_one(trains_and_evaluates)
+    )
+    assert summary.done == [1]
+    label = "run 1 mappo mixed clean s0"
+    lines = [r.getMessage() for r in caplog.records if r.getMessage().startswith(label)]
+    assert lines == [
+        f"{label}: compiling 0/1.15k env steps (0 %)",
+        f"{label}: training 384/1.15k env steps (33 %), 100 steps/s, ETA 8s",
+        f"{label}: training 768/1.15k env steps (67 %), 100 steps/s, ETA 4s",
+        f"{label}: evaluating scenario 1 of 3 1.15k/1.15k env steps (100 %)",
+        f"{label}: evaluating scenario 2 of 3 1.15k/1.15k env steps (100 %)",
+        f"{label}: evaluating scenario 3 of 3 1.15k/1.15k env steps (100 %)",
+        f"{label}: done 1.15k/1.15k env steps (100 %)",
+    ]
+
+
+def _scenario_rounds(config, scenario: str) -> list[EvaluationRow]:
+    """Every round of one scenario of the run's protocol."""
+    return [
+        EvaluationRow(
+            scenario=scenario, round=index, instances=config.eval.instances, success_rate=0.5,
+            obstacle_crash_rate=0.0, boundary_crash_rate=0.0, inter_uav_collisions=0,
+        )
+        for index in range(config.eval.rounds)
+    ]
+
+
 def test_a_stopped_job_goes_back_to_the_queue_without_using_an_attempt(db, db_target, tmp_path):
     enqueue_grid(db, tiny_grid(seeds="[0, 1]", max_attempts=1))
     stop = threading.Event()
@@ -318,13 +358,9 @@ def test_provenance_is_stored_on_the_run(db, db_target, tmp_path):
 
 def _complete(config, ctx) -> None:
     """What a finished run writes: every (scenario, round) of its protocol."""
-    ctx.write_evaluations([
-        EvaluationRow(
-            scenario=scenario, round=index, instances=config.eval.instances, success_rate=0.5,
-            obstacle_crash_rate=0.0, boundary_crash_rate=0.0, inter_uav_collisions=0,
-        )
-        for scenario in config.eval.scenarios for index in range(config.eval.rounds)
-    ])
+    ctx.write_evaluations(
+        [row for scenario in config.eval.scenarios for row in _scenario_rounds(config, scenario)]
+    )
 
 
 def _batches_fixture(db) -> None:

@@ -8,8 +8,9 @@ env steps of every unfinished run / the summed throughput of the running ones.
 
 A running run's phase comes from what its worker already writes (docs/platform.md
 "Progress"): `compiling` until its attempt's first training chunk reports progress,
-`training` after, `evaluating` once every whole iteration of its budget is trained, and
-`stale` once its lease expired.
+`training` after, `evaluating` once every whole iteration of its budget is trained (scenario
+k of n: k = 1 + the scenarios with evaluation rows, at most n = its `config.eval`'s), and
+`stale` once its lease expired. Workers log the same lines (`tasrp.platform.worker`).
 """
 
 from __future__ import annotations
@@ -21,9 +22,10 @@ from collections.abc import Hashable
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from tasrp.config import VALIDATION_SCENARIOS
 from tasrp.store.database import Database
 from tasrp.store.schema import RUN_STATUSES
-from tasrp.store.status_queries import RUN_PROGRESS_COLUMNS, status_rows
+from tasrp.store.status_queries import RUN_PROGRESS_COLUMNS, run_status_row, status_rows
 
 
 @dataclass(frozen=True)
@@ -50,6 +52,10 @@ class RunProgress:
     trained_env_steps: int = 0
     # env_steps_done when the open attempt started (None when no attempt is open).
     attempt_env_steps_start: int | None = None
+    # Distinct scenarios with evaluation rows, of the `evaluation_scenarios` its config
+    # evaluates.
+    scenarios_evaluated: int = 0
+    evaluation_scenarios: int = len(VALIDATION_SCENARIOS)
 
     @property
     def phase(self) -> str:
@@ -67,8 +73,31 @@ class RunProgress:
         return "training"
 
     @property
+    def evaluating_scenario(self) -> int | None:
+        """While evaluating, the scenario being evaluated, 1..evaluation_scenarios: the one
+        after those with rows (a resumed attempt evaluates all again, so its count runs
+        ahead of it until it catches up); else None."""
+        if self.phase != "evaluating":
+            return None
+        return min(self.scenarios_evaluated + 1, self.evaluation_scenarios)
+
+    @property
+    def phase_text(self) -> str:
+        """The phase as displays show it: 'evaluating scenario 2 of 3', else `phase`."""
+        scenario = self.evaluating_scenario
+        if scenario is None:
+            return self.phase
+        return f"evaluating scenario {scenario} of {self.evaluation_scenarios}"
+
+    @property
     def label(self) -> str:
         return f"run {self.id} {self.algorithm} {self.scenario} {self.noise} s{self.seed}"
+
+    @property
+    def shown_env_steps(self) -> int:
+        """Env steps as displays show them: the whole budget once done (training stops at
+        its whole iterations)."""
+        return self.total_env_steps if self.status == "done" else self.env_steps_done
 
     @property
     def remaining_env_steps(self) -> int:
@@ -92,7 +121,11 @@ class RunProgress:
         return self.remaining_env_steps / self.steps_per_second
 
     def as_dict(self) -> dict[str, Any]:
-        return {**asdict(self), "stale": self.stale, "phase": self.phase, "eta_s": self.eta_s}
+        return {
+            **asdict(self), "stale": self.stale, "phase": self.phase,
+            "evaluating_scenario": self.evaluating_scenario, "phase_text": self.phase_text,
+            "eta_s": self.eta_s,
+        }
 
 
 @dataclass(frozen=True)
@@ -152,6 +185,11 @@ def read_status(db: Database, experiment: str | None = None) -> StatusSnapshot:
     return StatusSnapshot(experiments=experiments, runs=runs)
 
 
+def read_run(db: Database, run_id: int) -> RunProgress:
+    """One run as `read_status` shows it; KeyError if there is no such run."""
+    return _run_progress(run_status_row(db, run_id))
+
+
 def _run_progress(row: dict[str, Any]) -> RunProgress:
     """A status row as RunProgress; lease and open attempt count only while it runs."""
     running = row["status"] == "running"
@@ -160,6 +198,8 @@ def _run_progress(row: dict[str, Any]) -> RunProgress:
         lease_left_s=row["lease_left_s"] if running else None,
         trained_env_steps=trained_env_steps(row["config_json"], row["total_env_steps"]),
         attempt_env_steps_start=row["attempt_env_steps_start"] if running else None,
+        scenarios_evaluated=row["scenarios_evaluated"],
+        evaluation_scenarios=evaluation_scenarios(row["config_json"]),
     )
 
 
@@ -169,6 +209,11 @@ def trained_env_steps(config_json: str, total_env_steps: int) -> int:
     train = json.loads(config_json).get("train", {})
     per_iteration = int(train.get("num_envs", 1)) * int(train.get("rollout_length", 1))
     return per_iteration * max(1, total_env_steps // per_iteration)
+
+
+def evaluation_scenarios(config_json: str) -> int:
+    """The scenarios a run evaluates (`tasrp.config.EvalConfig.scenarios`)."""
+    return len(json.loads(config_json).get("eval", {}).get("scenarios", VALIDATION_SCENARIOS))
 
 
 def format_duration(seconds: float | None) -> str:
@@ -206,7 +251,8 @@ def experiments_table(snapshot: StatusSnapshot) -> Any:
 
 
 def runs_table(runs: tuple[RunProgress, ...] | list[RunProgress], title: str = "runs") -> Any:
-    """A rich Table with one row per run: identity, status, progress, throughput, ETA."""
+    """A rich Table with one row per run: identity, status (a running run's phase),
+    progress, throughput, ETA."""
     from rich.table import Table
 
     table = Table(title=title)
@@ -219,7 +265,7 @@ def runs_table(runs: tuple[RunProgress, ...] | list[RunProgress], title: str = "
         table.add_row(
             str(run.id),
             f"{run.algorithm} {run.scenario} {run.noise} s{run.seed}",
-            "[yellow]stale (lease expired)[/yellow]" if run.stale else run.status,
+            "[yellow]stale (lease expired)[/yellow]" if run.stale else run.phase_text,
             f"{run.attempts}/{run.max_attempts}",
             f"{format_steps(run.env_steps_done)}/{format_steps(run.total_env_steps)}",
             "-" if run.steps_per_second is None else format_steps(run.steps_per_second),
@@ -234,7 +280,8 @@ def progress_line(
     steps_per_second: float | None, eta_s: float | None = None,
 ) -> str:
     """One plain progress line, e.g. 'run 2 mappo mixed clean s1: training 384/1.15k env
-    steps (33 %), 100 steps/s, ETA 7s' (the same in `tasrp run`'s output and worker logs)."""
+    steps (33 %), 100 steps/s, ETA 7s' (`run_line` of a run: `tasrp run`'s output and
+    worker logs)."""
     share = 100 * env_steps_done / total_env_steps if total_env_steps else 0.0
     line = (
         f"{label}: {phase} {format_steps(env_steps_done)}/{format_steps(total_env_steps)} "
@@ -243,6 +290,12 @@ def progress_line(
     if phase in ("training", "compiling") and steps_per_second:
         line += f", {format_steps(steps_per_second)} steps/s, ETA {format_duration(eta_s)}"
     return line
+
+
+def run_line(run: RunProgress) -> str:
+    """A run's progress line: its phase text and env steps (the budget once done)."""
+    return progress_line(run.label, run.phase_text, run.shown_env_steps, run.total_env_steps,
+                         run.steps_per_second, run.eta_s)
 
 
 def overall_line(name: str, snapshot: StatusSnapshot) -> str:
@@ -279,6 +332,13 @@ class ProgressCadence:
         self._last[key] = (now, step, phase)
         return True
 
+    def run_line(self, run: RunProgress, now: float | None = None) -> str | None:
+        """`run_line(run)` when a line of the run is due (keyed by its id, a new phase text
+        is a change of phase), else None."""
+        done, total = run.shown_env_steps, run.total_env_steps
+        fraction = done / total if total else 1.0
+        return run_line(run) if self.due(run.id, fraction, run.phase_text, now) else None
+
 
 class ProgressLines:
     """Plain progress lines for a log or pipe: per run once it runs (and once when it ends),
@@ -296,11 +356,9 @@ class ProgressLines:
                 self._followed.add(run.id)
             if run.id not in self._followed:
                 continue
-            done = run.total_env_steps if run.status == "done" else run.env_steps_done
-            fraction = done / run.total_env_steps if run.total_env_steps else 1.0
-            if self.cadence.due(run.id, fraction, run.phase, now):
-                self.write(progress_line(run.label, run.phase, done, run.total_env_steps,
-                                         run.steps_per_second, run.eta_s))
+            line = self.cadence.run_line(run, now)
+            if line is not None:
+                self.write(line)
         counts = snapshot.counts()
         finished = counts["done"] + counts["failed"]
         fraction = finished / len(snapshot.runs) if snapshot.runs else 1.0
@@ -361,12 +419,11 @@ class LiveProgress:
                 self._per_run[run.id] = self.progress.add_task(
                     label, total=run.total_env_steps, phase="", rate="", eta="-"
                 )
-            done = run.total_env_steps if run.status == "done" else run.env_steps_done
             self.progress.update(
                 self._per_run[run.id],
-                completed=done,
+                completed=run.shown_env_steps,
                 total=run.total_env_steps,
-                phase=run.phase,
+                phase=run.phase_text,
                 rate="" if run.steps_per_second is None
                 else f"{format_steps(run.steps_per_second)} steps/s",
                 eta=format_duration(run.eta_s),

@@ -12,11 +12,17 @@ if the process dies the heartbeats stop, the lease expires on the database's clo
 another worker resumes the run from its checkpoint directory (`<checkpoints>/<config hash>`).
 A member whose job returned has finished: the worker checks that every evaluation round of
 its protocol is stored before it marks the run done.
+
+The worker's log gets a progress line of each run it holds at each change of its phase
+(compiling when its attempt starts, evaluating scenario k of n as each scenario starts,
+done or failed at its outcome) and while it trains at `tasrp run`'s cadence: the lines
+`tasrp run` prints (`tasrp.platform.progress.run_line`, docs/platform.md "Progress").
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import os
 import signal
@@ -32,7 +38,7 @@ from tasrp.config import RunConfig, config_from_json, is_config_hash
 from tasrp.contract import EvaluationRow, JobStopped, LeaseLost
 from tasrp.platform import provenance
 from tasrp.platform.lease import Lease
-from tasrp.platform.progress import ProgressCadence, progress_line
+from tasrp.platform.progress import ProgressCadence, RunProgress, read_run
 from tasrp.platform.queue import (
     DEFAULT_LEASE_SECONDS,
     claim_batch,
@@ -119,6 +125,8 @@ class DatabaseJobContext:
     lease_lost: threading.Event
     # When the worker log gets a progress line (the lines `tasrp run` prints).
     log_cadence: ProgressCadence = field(default_factory=ProgressCadence)
+    # The run as last read or reported (None until read): what its next line starts from.
+    shown: RunProgress | None = None
 
     def _check(self) -> None:
         if self.lease_lost.is_set():
@@ -141,10 +149,28 @@ class DatabaseJobContext:
         except LeaseLost:
             self.lease_lost.set()
             raise
-        if self.log_cadence.due(self.lease.run_id, env_step / total_env_steps, "training"):
-            eta = (total_env_steps - env_step) / steps_per_second if steps_per_second else None
-            log.info(progress_line(f"run {self.lease.run_id}", "training", env_step,
-                                   total_env_steps, steps_per_second, eta))
+        if self.shown is None:
+            self.log_progress()
+        else:  # what the write changed, without reading the run back after every chunk
+            self._log(dataclasses.replace(
+                self.shown, env_steps_done=env_step, steps_per_second=steps_per_second
+            ))
+
+    def log_progress(self) -> None:
+        """Log the run's progress line as `tasrp status` reads it now, when one is due
+        (`log_cadence`); a failed read only skips the line."""
+        try:
+            run = read_run(self.db, self.lease.run_id)
+        except Exception as err:  # a database hiccup must not end the job
+            log.warning("run %d: no progress line (%s)", self.lease.run_id, err)
+            return
+        self._log(run)
+
+    def _log(self, run: RunProgress) -> None:
+        self.shown = run
+        line = self.log_cadence.run_line(run)
+        if line is not None:
+            log.info(line)
 
     def write_curves(self, rows: list[tuple[int, str, float]]) -> None:
         self._check()
@@ -153,6 +179,7 @@ class DatabaseJobContext:
     def write_evaluations(self, rows: list[EvaluationRow]) -> None:
         self._check()
         write_evaluations(self.db, self.lease, rows)
+        self.log_progress()  # the next scenario starts: the job writes one at a time
 
     def write_artifact(self, kind: str, path: Path) -> None:
         self._check()
@@ -240,11 +267,13 @@ def execute_claimed_batch(
         live: list[tuple[int, Lease, RunConfig, DatabaseJobContext, LeaseKeeper]] = []
 
         def record(position: int, error: BaseException | None) -> None:
-            index, lease, config, _, keeper = live[position]
+            index, lease, config, context, keeper = live[position]
             if index not in outcomes:
                 keeper.__exit__()  # the outcome ends the lease: stop renewing it first
                 sharing = len(live) * options.device_workers
                 outcomes[index] = _record_outcome(db, lease, config, error, started, sharing)
+                if outcomes[index] != "lost":  # a lost run is its new owner's to show
+                    context.log_progress()
 
         def record_now(position: int, error: BaseException | None) -> None:
             try:
@@ -274,6 +303,7 @@ def execute_claimed_batch(
             context = DatabaseJobContext(
                 db, lease, checkpoint_dir, options.lease_seconds, stop_requested, keeper.lost
             )
+            context.log_progress()
             live.append((index, lease, config, context, keeper))
         if live:
             configs, contexts = [m[2] for m in live], [m[3] for m in live]
