@@ -120,7 +120,7 @@ class TrustRegionConfig:
     cg_damping: float = 0.1
     line_search_steps: int = 10
     line_search_decay: float = 0.8
-    cost_budget: float = 0.25  # MACPO: budget on the batch cost-to-go
+    cost_budget: float = 0.25  # MACPO: budget on EpCost, the batch's mean episode cost
 
 
 @dataclass(frozen=True)

@@ -541,8 +541,9 @@ def build_table8(runs: pd.DataFrame, training_scenario: str | None = None) -> Re
         name="table8",
         caption=(
             "Table 8. Training wall time and device time (mean over runs, hours; device "
-            "time is wall time over the runs that shared the GPU: seed-group members x "
-            "workers) and throughput (env steps/s) beside the paper's times on one "
+            "time is wall time over the runs that shared the GPU: the members of its run "
+            "batch x the workers on the card) and throughput (env steps/s) beside the "
+            "paper's times on one "
             f"{pv.TABLE8_DEVICE}; compare hours only for runs at the paper's budget "
             "(4.096e8 transitions)."
         ),
