@@ -7,15 +7,17 @@ checkpoints of unfinished runs, packed into one file under $OUT and carried into
         .device_state/paper/state.tar.gz
 
 The work folder has the same path in every command, so the artifact paths the workers
-recorded stay valid. Packing keeps the database (with its WAL folded in), every file of
-unfinished runs (their `latest.msgpack` resumes them) and the trajectory and policy files of
-done runs; it drops the final training states of done runs (not needed to resume, report or
-merge).
-An unfinished run's checkpoint is about 9 MB at 1,024 envs, 4.1 MB compressed (the physics
-the next step recomputes is zeroed, `tasrp.training.train.checkpoint_view`), so a seed group
-of three in flight does not fit the device tool's 16 MiB per returned file: an archive larger than
-PART_BYTES is written as `<archive>.part00`, `.part01`, ... instead, and `join` puts the
-parts back together here.
+recorded stay valid. Packing keeps the database (with its WAL folded in), the
+`latest.msgpack` of unfinished runs (their state without the env state: it resumes them)
+and the trajectory and policy files of done runs. It drops every `envs.msgpack` (an
+unfinished run's env state; the next slice resets those envs, `tasrp.training.train.Trainer.resume`,
+so the run differs from an uninterrupted one only in the episodes cut at the slice boundary)
+and the final training states of done runs (not needed to resume, report or merge). The
+sizes behind that choice are in docs/BENCHMARKS.md ("checkpoint_size_cpu"): the env state is
+most of a checkpoint, and without it a batch of 21 runs in flight fits the carry beside the
+wheels.
+An archive larger than PART_BYTES (the device returns at most 16 MiB per file) is written
+as `<archive>.part00`, `.part01`, ... instead, and `join` puts the parts back together here.
 """
 
 from __future__ import annotations
@@ -27,7 +29,8 @@ from pathlib import Path
 
 DB_NAME = "tasrp.db"
 CHECKPOINTS = "checkpoints"
-FINAL_STATE = "latest.msgpack"
+FINAL_STATE = "latest.msgpack"  # tasrp.training.job.CHECKPOINT_NAME
+ENV_STATE = "envs.msgpack"  # tasrp.training.job.ENVS_NAME
 PART_BYTES = 15 * 2**20  # under the 16 MiB the device returns per file
 RETURN_BYTES = 64 * 2**20  # what the device returns in all
 
@@ -48,7 +51,7 @@ def pack(work: Path, archive: Path, part_bytes: int = PART_BYTES) -> list[str]:
     done = done_hashes(db_path)
     members = [DB_NAME]
     for path in sorted((work / CHECKPOINTS).glob("*/*")):
-        if path.parent.name in done and path.name == FINAL_STATE:
+        if path.name == ENV_STATE or (path.parent.name in done and path.name == FINAL_STATE):
             continue
         members.append(str(path.relative_to(work)))
     archive.parent.mkdir(parents=True, exist_ok=True)

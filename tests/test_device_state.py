@@ -61,3 +61,25 @@ def test_join_names_what_is_missing(tmp_path):
     )
     assert done.returncode != 0
     assert "state-x.tar.gz.part00" in done.stderr
+
+
+def test_a_pack_keeps_what_resumes_a_run_and_drops_every_env_state(tmp_path):
+    from tasrp.training.job import CHECKPOINT_NAME, ENVS_NAME, POLICY_NAME
+
+    assert (device_state.FINAL_STATE, device_state.ENV_STATE) == (CHECKPOINT_NAME, ENVS_NAME)
+    work, _ = _work(tmp_path)  # run a...: running
+    running = work / "checkpoints" / ("a" * 64)
+    (running / ENVS_NAME).write_bytes(b"env state of a")
+    finished = work / "checkpoints" / ("b" * 64)
+    finished.mkdir()
+    for name in (CHECKPOINT_NAME, POLICY_NAME, "trajectory-gate.npz"):
+        (finished / name).write_bytes(name.encode())
+    with sqlite3.connect(work / "tasrp.db") as connection:
+        connection.execute("INSERT INTO runs VALUES (?, 'done')", ("b" * 64,))
+    members = device_state.pack(work, tmp_path / "state.tar.gz")
+    assert sorted(members) == [
+        f"checkpoints/{'a' * 64}/{CHECKPOINT_NAME}",
+        f"checkpoints/{'b' * 64}/{POLICY_NAME}",
+        f"checkpoints/{'b' * 64}/trajectory-gate.npz",
+        "tasrp.db",
+    ]

@@ -25,12 +25,14 @@ from tasrp.platform.grid import expand, load_grid
 from tasrp.training.evaluate import ScenarioEvaluator, evaluate_checkpoint, evaluate_policy_file
 from tasrp.training.job import (
     CHECKPOINT_NAME,
+    ENVS_NAME,
     POLICY_NAME,
     Throughput,
     _cached_trainer,
     batch_trainer,
     chunk_iterations,
     execute_batch,
+    save_member,
 )
 from tasrp.training.train import load_checkpoint
 from tasrp.trajectory import load_trajectory
@@ -108,7 +110,9 @@ class RecordingContext:
 
 
 def final_state(directory: Path):
-    return load_checkpoint(directory / CHECKPOINT_NAME, batch_trainer(CONFIG).state_template())
+    return load_checkpoint(
+        directory / CHECKPOINT_NAME, batch_trainer(CONFIG).checkpoint_templates()[0]
+    )
 
 
 @pytest.fixture(scope="module")
@@ -199,6 +203,29 @@ def test_stopped_and_resumed_run_equals_the_uninterrupted_one(uninterrupted, sto
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     assert stopped.curves + resumed.curves == uninterrupted.curves
     assert resumed.evaluations == uninterrupted.evaluations
+
+
+def test_a_run_resumed_without_its_env_state_resets_its_envs_and_completes(
+    uninterrupted, stopped_and_resumed, tmp_path
+):
+    """A slice boundary (scripts/device_state.py drops envs.msgpack): the resumed run goes
+    on from its iteration with fresh envs; its loop keys are the uninterrupted run's."""
+    stopped = RecordingContext(tmp_path, stop_at=1)
+    with pytest.raises(JobStopped):
+        execute_run(CONFIG, stopped)
+    assert (tmp_path / ENVS_NAME).is_file()  # saved beside the rest while training
+    (tmp_path / ENVS_NAME).unlink()
+    resumed = RecordingContext(tmp_path)
+    execute_run(CONFIG, resumed)
+    assert [p[0] for p in resumed.progress] == [SECOND, LAST]  # went on, did not start over
+    assert stopped.curves + resumed.curves != uninterrupted.curves  # other episodes after the cut
+    final, whole = final_state(tmp_path), final_state(uninterrupted.checkpoint_dir)
+    assert int(final.iteration) == ITERATIONS
+    np.testing.assert_array_equal(np.asarray(final.key), np.asarray(whole.key))
+    assert len(resumed.evaluations) == len(uninterrupted.evaluations)
+    # training complete: the env state is not kept (here, nor in the exactly resumed run)
+    assert not (tmp_path / ENVS_NAME).exists()
+    assert not (stopped_and_resumed[2].checkpoint_dir / ENVS_NAME).exists()
 
 
 def test_evaluating_the_saved_checkpoint_again_gives_the_same_rows(uninterrupted):
@@ -413,11 +440,7 @@ def test_a_partner_at_another_iteration_is_released_untouched(
 
 
 def test_a_diverging_member_fails_alone_and_the_others_are_released_saved(tmp_path):
-    from tasrp.training.train import (
-        TrainingDivergedError,
-        checkpoint_view,
-        save_checkpoint,
-    )
+    from tasrp.training.train import TrainingDivergedError, checkpoint_parts
 
     trainer = batch_trainer(CONFIG)
 
@@ -434,13 +457,13 @@ def test_a_diverging_member_fails_alone_and_the_others_are_released_saved(tmp_pa
             actor_params=jax.tree_util.tree_map(lambda x: x * np.nan, good.learner.actor_params)
         )
     )
-    save_checkpoint(contexts[1].checkpoint_dir / CHECKPOINT_NAME, bad)  # iteration 0, NaN
+    save_member(contexts[1].checkpoint_dir, bad)  # iteration 0, NaN
     outcomes = execute_batch(GROUP_CONFIGS, contexts)
     assert isinstance(outcomes[1], TrainingDivergedError) and outcomes[1].seed_index == 1
     assert isinstance(outcomes[0], JobStopped) and "mappo clean seed 4" in str(outcomes[0])
     kept = final_state(contexts[0].checkpoint_dir)  # seed 3's last good state, saved
     assert int(kept.iteration) == 0
-    last_good = checkpoint_view(initial(GROUP_CONFIGS[0]))  # as a checkpoint keeps it
+    last_good = checkpoint_parts(initial(GROUP_CONFIGS[0]))[0]  # as a checkpoint keeps it
     for x, y in zip(leaves(kept), leaves(last_good), strict=True):
         np.testing.assert_array_equal(x, y)
     assert all(ctx.curves == [] and ctx.evaluations == [] for ctx in contexts)

@@ -20,7 +20,7 @@ from tasrp.training.checkpoint import CheckpointError, state_to_bytes
 from tasrp.training.train import (
     Trainer,
     TrainingDivergedError,
-    checkpoint_view,
+    checkpoint_parts,
     load_checkpoint,
     load_policy,
     load_policy_file,
@@ -78,14 +78,24 @@ def test_same_key_gives_identical_parameters_and_training_moves_them(trainer):
     assert trainer.chunk_function(2)._cache_size() == 1  # no retrace between chunks
 
 
+def save_parts(directory, state):
+    """Both checkpoint parts of `state`, as workers save them (tasrp.training.job.save_member)."""
+    kept, envs = checkpoint_parts(state)
+    kept_path = save_checkpoint(directory / "kept.ckpt", kept)
+    return kept_path, save_checkpoint(directory / "envs.ckpt", envs)
+
+
 def test_resume_from_checkpoint_reproduces_the_uninterrupted_run(trainer, tmp_path):
     uninterrupted, metrics_a = trainer.run_chunk(trainer.init(seed_key(5)), 2)
     uninterrupted, metrics_b = trainer.run_chunk(uninterrupted, 2)
 
     state, _ = trainer.run_chunk(trainer.init(seed_key(5)), 2)
-    path = save_checkpoint(tmp_path / "run.ckpt", checkpoint_view(state))  # as workers save
+    kept_path, envs_path = save_parts(tmp_path, state)
     del state
-    resumed = load_checkpoint(path, trainer.state_template())
+    kept_template, envs_template = trainer.checkpoint_templates()
+    resumed = trainer.resume(
+        load_checkpoint(kept_path, kept_template), load_checkpoint(envs_path, envs_template)
+    )
     resumed, metrics_resumed = trainer.run_chunk(resumed, 2)
 
     assert leaves_equal(resumed, uninterrupted)
@@ -98,6 +108,30 @@ def test_resume_from_checkpoint_reproduces_the_uninterrupted_run(trainer, tmp_pa
         whole_metrics["learner"]["actor_loss"],
         np.concatenate([metrics_a["learner"]["actor_loss"], metrics_b["learner"]["actor_loss"]]),
     )
+
+
+def test_resume_without_the_env_part_resets_the_envs_and_keeps_the_rest(trainer, tmp_path):
+    state, _ = trainer.run_chunk(trainer.init(seed_key(5)), 2)
+    uninterrupted, _ = trainer.run_chunk(state, 2)
+    kept_path, envs_path = save_parts(tmp_path, state)
+    kept_template, envs_template = trainer.checkpoint_templates()
+    kept = load_checkpoint(kept_path, kept_template)
+    assert kept.env_state is None
+
+    reset = trainer.resume(kept, None)
+    steps = np.asarray(state.env_state.info["step"])  # the step counters the cut episodes had
+    assert steps.any() and not np.asarray(reset.env_state.info["step"]).any()
+    assert leaves_equal(checkpoint_parts(reset)[0], checkpoint_parts(state)[0])
+    # deterministic: the same checkpoint resets to the same envs
+    assert leaves_equal(trainer.resume(kept, None).env_state, reset.env_state)
+    # an env part of another iteration is not used
+    older = load_checkpoint(envs_path, envs_template)._replace(iteration=jnp.asarray(1, jnp.int32))
+    assert leaves_equal(trainer.resume(kept, older).env_state, reset.env_state)
+
+    resumed, _ = trainer.run_chunk(reset, 2)
+    assert int(resumed.iteration) == 4
+    assert leaves_equal(resumed.key, uninterrupted.key)  # the loop's key stream is unchanged
+    assert not leaves_equal(resumed.learner.actor_params, uninterrupted.learner.actor_params)
 
 
 def poison_recomputed_physics(state):
@@ -123,12 +157,13 @@ def test_the_next_step_recomputes_all_physics_a_checkpoint_drops(trainer):
     expected, expected_metrics = trainer.run_chunk(state, 2)
     poisoned, poisoned_metrics = trainer.run_chunk(poison_recomputed_physics(state), 2)
     assert leaves_equal(poisoned_metrics, expected_metrics)
-    assert leaves_equal(checkpoint_view(poisoned), checkpoint_view(expected))
+    assert leaves_equal(checkpoint_parts(poisoned), checkpoint_parts(expected))
     assert not leaves_equal(poisoned, expected)  # the poison was there: a field no step writes
-    kept = checkpoint_view(state)
+    kept, envs = checkpoint_parts(state)
     assert leaves_equal(kept.learner, state.learner)
-    assert leaves_equal(kept.env_state.obs, state.env_state.obs)
-    assert len(gzip.compress(state_to_bytes(kept))) < len(gzip.compress(state_to_bytes(state)))
+    assert leaves_equal(envs.env_state.obs, state.env_state.obs)
+    full = len(gzip.compress(state_to_bytes(state.env_state)))
+    assert len(gzip.compress(state_to_bytes(envs))) < full
 
 
 def test_vmapped_seeds_equal_the_seeds_run_one_by_one(trainer):
@@ -241,8 +276,8 @@ def test_policy_apply_is_the_deterministic_fused_mean(trainer, tmp_path):
         params.actor_params, normalize(state.normalizers.obs, obs), obs
     ).mean
     np.testing.assert_allclose(np.asarray(action), np.asarray(expected), rtol=1e-6)
-    path = save_checkpoint(tmp_path / "policy.ckpt", state)
-    loaded = load_checkpoint(path, trainer.state_template())
+    path = save_checkpoint(tmp_path / "policy.ckpt", checkpoint_parts(state)[0])
+    loaded = load_checkpoint(path, trainer.checkpoint_templates()[0])
     np.testing.assert_array_equal(
         np.asarray(trainer.policy_apply(trainer.policy_params(loaded), obs)), np.asarray(action)
     )

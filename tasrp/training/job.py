@@ -11,9 +11,11 @@ stds, TASRP's ablation switches: docs/training.md "Run batches"); their states a
 and advance with `Trainer.run_chunk_batch`. Each member keeps its own checkpoint, curves,
 progress, evaluation and outcome.
 
-Files in `ctx.checkpoint_dir`: `latest.msgpack` (the member's whole TrainState,
-`tasrp.training.checkpoint`; its iteration and PRNG key make a resumed run continue exactly
-as an uninterrupted one), `policy.msgpack` (its final evaluation policy,
+Files in `ctx.checkpoint_dir` (`tasrp.training.checkpoint` format): `latest.msgpack` (the
+member's TrainState without its env state, `checkpoint_parts`: what resumes it),
+`envs.msgpack` (its env state while it trains: with it a resumed run continues exactly as an
+uninterrupted one; without it, or at another iteration, the envs are reset: `Trainer.resume`;
+removed once training is complete), `policy.msgpack` (its final evaluation policy,
 `tasrp.training.train.save_policy`: what `tasrp evaluate` re-evaluates) and
 `trajectory-<scenario>.npz` (`tasrp.trajectory.save_trajectory`).
 Everything reaches the database only through `ctx`; the worker records wall time and
@@ -42,11 +44,12 @@ from tasrp.contract import (
 )
 from tasrp.training.evaluate import EvaluationResult, evaluate_scenarios
 from tasrp.training.train import (
+    CheckpointError,
     PolicyParams,
     Trainer,
     TrainingDivergedError,
     TrainState,
-    checkpoint_view,
+    checkpoint_parts,
     load_checkpoint,
     save_checkpoint,
     save_policy,
@@ -57,6 +60,7 @@ from tasrp.trajectory import save_trajectory
 OnOutcome = Callable[[int, "BaseException | None"], None]
 
 CHECKPOINT_NAME = "latest.msgpack"
+ENVS_NAME = "envs.msgpack"
 POLICY_NAME = "policy.msgpack"
 # Saving after every chunk would spend much of a run on disk writes (a TrainState is
 # megabytes, a chunk about a second: docs/BENCHMARKS.md "Measurements cited by code
@@ -67,6 +71,23 @@ CHECKPOINT_EVERY_S = 60.0
 
 def checkpoint_path(checkpoint_dir: Path) -> Path:
     return Path(checkpoint_dir) / CHECKPOINT_NAME
+
+
+def envs_path(checkpoint_dir: Path) -> Path:
+    return Path(checkpoint_dir) / ENVS_NAME
+
+
+def save_member(checkpoint_dir: Path, state: TrainState, with_envs: bool = True) -> None:
+    """Checkpoint one member's state: its env part (`envs.msgpack`, or none when
+    `with_envs` is false: training is complete), then the rest (`latest.msgpack`). Each
+    file is written atomically; the env part is used only at the iteration of the rest, so
+    a crash between the two writes leaves a resumable checkpoint."""
+    kept, envs = checkpoint_parts(state)
+    if with_envs:
+        save_checkpoint(envs_path(checkpoint_dir), envs)
+    else:
+        envs_path(checkpoint_dir).unlink(missing_ok=True)
+    save_checkpoint(checkpoint_path(checkpoint_dir), kept)
 
 
 def policy_path(checkpoint_dir: Path) -> Path:
@@ -142,13 +163,22 @@ def _member(config: RunConfig) -> str:
 
 
 def _load_or_init(trainer: Trainer, config: RunConfig, ctx: JobContext) -> TrainState:
-    """The member's checkpoint, else its initial state (that of a batch of one, so a member
-    starts alike in every batch)."""
+    """The member's checkpoint (`save_member`; with fresh envs when its env part is
+    missing, unreadable or of another iteration: `Trainer.resume`), else its initial state
+    (that of a batch of one, so a member starts alike in every batch)."""
     path = checkpoint_path(ctx.checkpoint_dir)
-    if path.exists():
-        return load_checkpoint(path, trainer.state_template())
-    [state] = Trainer.member_states(trainer.init_batch([config]))
-    return state
+    if not path.exists():
+        [state] = Trainer.member_states(trainer.init_batch([config]))
+        return state
+    kept_template, envs_template = trainer.checkpoint_templates()
+    kept = load_checkpoint(path, kept_template)
+    envs = None
+    if envs_path(ctx.checkpoint_dir).exists():
+        try:
+            envs = load_checkpoint(envs_path(ctx.checkpoint_dir), envs_template, "the env state")
+        except (CheckpointError, OSError):
+            envs = None  # only the resume's exactness depends on it
+    return trainer.resume(kept, envs)
 
 
 def _train_batch(
@@ -235,8 +265,9 @@ def _train_members(
 
     def save(state: TrainState, which: list[int]) -> None:
         parts = Trainer.member_states(state)
+        complete = _iteration(state) >= trainer.num_iterations
         for j in which:
-            save_checkpoint(checkpoint_path(contexts[j].checkpoint_dir), checkpoint_view(parts[j]))
+            save_member(contexts[j].checkpoint_dir, parts[j], with_envs=not complete)
 
     steps = trainer.steps_per_iteration
     total_iterations = trainer.num_iterations

@@ -11,8 +11,8 @@ member; a single run is a batch of one.
     trainer = Trainer(config)
     state = trainer.init(seed_key(config.seed))
     state, metrics = trainer.run_chunk(state, 50)      # raises TrainingDivergedError on NaN/Inf
-    save_checkpoint("run.ckpt", checkpoint_view(state))
-    state = load_checkpoint("run.ckpt", trainer.state_template())
+    kept, envs = checkpoint_parts(state)               # the state without envs; the envs
+    state = trainer.resume(kept, envs)                  # exact; resume(kept, None) resets the envs
     mean_action = trainer.policy_apply(trainer.policy_params(state), obs)   # [..., 2, 4]
 
     batch = trainer.init_batch([config_a, config_b])    # equal batch_key; leaves gain [M]
@@ -60,7 +60,8 @@ __all__ = [
     "TrainState",
     "Trainer",
     "TrainingDivergedError",
-    "checkpoint_view",
+    "EnvCheckpoint",
+    "checkpoint_parts",
     "curve_rows",
     "load_checkpoint",
     "load_policy",
@@ -96,12 +97,12 @@ def traced_settings(config: RunConfig) -> TracedSettings:
 
 @struct.dataclass
 class TrainState:
-    """The whole training state as one pytree (checkpointed as is).
+    """The whole training state as one pytree (checkpointed in two parts: `checkpoint_parts`).
 
     learner: parameters, optimiser states, lambda_c; normalizers: running statistics;
-    env_state: the batched Brax state of the B environments (mid-episode, so a resumed run
-    continues exactly); key: the loop's PRNG key; iteration: completed iterations (int32);
-    window: the training-curve accumulators; settings: the run's traced config values.
+    env_state: the batched Brax state of the B environments (mid-episode: with it a resumed
+    run continues exactly); key: the loop's PRNG key; iteration: completed iterations
+    (int32); window: the training-curve accumulators; settings: the run's traced config values.
     """
 
     settings: TracedSettings
@@ -149,13 +150,29 @@ def make_env_for(config: RunConfig) -> Any:
     return PursuitEnv(config.env)
 
 
-def checkpoint_view(state: TrainState) -> TrainState:
-    """`state` as a checkpoint keeps it: the physics the next step recomputes is zeroed
-    (`tasrp.env.pursuit.forget_recomputed_physics`), so the file compresses better and a
-    run resumed from it continues exactly as `state` would. Works on seed-stacked states."""
+class EnvCheckpoint(NamedTuple):
+    """A checkpoint's env part: the batched env state [B] with the physics the next step
+    recomputes zeroed (`tasrp.env.pursuit.forget_recomputed_physics`), and the iteration it
+    belongs to."""
+
+    iteration: Array
+    env_state: Any
+
+
+def checkpoint_parts(state: TrainState) -> tuple[TrainState, EnvCheckpoint]:
+    """`state` as a checkpoint keeps it, in two parts: the state without its env state
+    (`env_state=None`: settings, learner, normalisers, loop key, iteration, curve window;
+    what resumes the run) and its `EnvCheckpoint` (what makes the resume exact; most of the
+    bytes). Works on member-stacked states and on shape templates."""
     from tasrp.env.pursuit import forget_recomputed_physics
 
-    return state.replace(env_state=forget_recomputed_physics(state.env_state))
+    envs = EnvCheckpoint(state.iteration, forget_recomputed_physics(state.env_state))
+    return state.replace(env_state=None), envs
+
+
+# Folded into a resumed run's loop key to draw the envs a resume without its env part
+# starts from, leaving the loop's own key stream as it was.
+_RESUME_RESET_DATA = 0x7E5E7
 
 
 def batch_env(env: Any, num_envs: int) -> Any:
@@ -346,13 +363,16 @@ def make_policy_apply(config: RunConfig) -> Callable[[PolicyParams, Array], Arra
 
 
 def _state_template(config: RunConfig) -> TrainState:
-    """Shapes and dtypes of a run's TrainState, that of its batch program
-    (`batch_config(config)`, on which the job trains every run), computed without running."""
-    return jax.eval_shape(TrainingProgram(batch_config(config)).init, seed_key(0))
+    """Shapes and dtypes of a run's TrainState without its env state (the first of its
+    `checkpoint_parts`), that of its batch program (`batch_config(config)`, on which the job
+    trains every run), computed without running."""
+    program = TrainingProgram(batch_config(config))
+    return jax.eval_shape(lambda key: checkpoint_parts(program.init(key))[0], seed_key(0))
 
 
 def load_policy(path: Any, config: RunConfig) -> PolicyParams:
-    """The evaluation policy of a single-run checkpoint written by `save_checkpoint`."""
+    """The evaluation policy of a run's checkpoint (the state without its env state,
+    `checkpoint_parts`, saved with `save_checkpoint`)."""
     return Trainer.policy_params(load_checkpoint(path, _state_template(config)))
 
 
@@ -489,6 +509,21 @@ class Trainer:
             lambda x: jax.ShapeDtypeStruct((batch_size, *x.shape), x.dtype), settings
         )
         return jax.eval_shape(jax.vmap(self.program.init), keys, stacked)
+
+    def checkpoint_templates(self) -> tuple[TrainState, EnvCheckpoint]:
+        """Shapes and dtypes of a single run's `checkpoint_parts` (for `load_checkpoint`)."""
+        return jax.eval_shape(checkpoint_parts, self.state_template())
+
+    def resume(self, state: TrainState, envs: EnvCheckpoint | None) -> TrainState:
+        """The single-run state to continue from, given a checkpoint's parts: `state`
+        with `envs` when they belong to its iteration (the run then continues exactly as
+        an uninterrupted one), else with its B envs reset from a key folded out of its loop
+        key. The loop's key stream, learner and curve window are unchanged, so such a run
+        differs from an uninterrupted one only in the episodes the reset cut short."""
+        if envs is not None and int(envs.iteration) == int(state.iteration):
+            return state.replace(env_state=envs.env_state)
+        key = jax.random.fold_in(state.key, _RESUME_RESET_DATA)
+        return state.replace(env_state=self._reset_envs(key, state.settings))
 
     def chunk_function(self, num_iterations: int, batched: bool = False) -> Any:
         """The jitted chunk `state -> (state, metrics)` (exposed for benchmarks: `.lower`)."""
