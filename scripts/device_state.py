@@ -13,9 +13,10 @@ and the trajectory and policy files of done runs. It drops every `envs.msgpack` 
 unfinished run's env state; the next slice resets those envs, `tasrp.training.train.Trainer.resume`,
 so the run differs from an uninterrupted one only in the episodes cut at the slice boundary)
 and the final training states of done runs (not needed to resume, report or merge). The
-sizes behind that choice are in docs/BENCHMARKS.md ("checkpoint_size_cpu"): the env state is
-most of a checkpoint, and without it a batch of 21 runs in flight fits the carry beside the
-wheels.
+sizes behind that choice (docs/BENCHMARKS.md "checkpoint_size_cpu", paper config, 1,024
+envs): a TASRP run's checkpoint packs to 4.14 MB, 1.40 MB of it the env state, so without it
+12 runs in flight fit the 33 MB the carry leaves beside the wheels and the tree instead of 8;
+the rest (parameters and Adam moments, 2.74 MB) is incompressible floats.
 An archive larger than PART_BYTES (the device returns at most 16 MiB per file) is written
 as `<archive>.part00`, `.part01`, ... instead, and `join` puts the parts back together here.
 """

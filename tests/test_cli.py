@@ -206,6 +206,23 @@ def test_a_bad_batch_is_one_line_of_bad_input_and_leaves_the_database_alone(
     assert results_db.read_bytes() == before and not fresh.exists()
 
 
+def test_a_batch_the_memory_cannot_hold_is_one_line_of_bad_input_and_claims_nothing(tmp_path):
+    queued = tmp_path / "queued.db"
+    assert run_tasrp("run", str(SMOKE_GRID), "--db", str(queued), "--queue-only",
+                     cwd=tmp_path).returncode == 0
+    before = queued.read_bytes()
+    fresh = tmp_path / "fresh.db"
+    too_many = "1000000"  # a million smoke runs: terabytes, more than any host's memory
+    commands = (["worker", "--db", str(queued)], ["run", str(SMOKE_GRID), "--db", str(fresh)])
+    for command in commands:
+        done = run_tasrp(*command, "--batch", too_many, cwd=tmp_path)
+        assert done.returncode == 2, done.stderr
+        [line] = [x for x in done.stderr.splitlines() if x.startswith("tasrp:")]
+        assert line.startswith(f"tasrp: --batch {too_many}: {too_many} ")
+        assert "the host's available memory is" in line and "--batch auto" in line
+    assert queued.read_bytes() == before and not fresh.exists()
+
+
 @pytest.mark.parametrize(
     "command",
     [[], ["run"], ["worker"], ["status"], ["export"], ["evaluate"], ["runs"], ["runs", "list"],

@@ -583,6 +583,36 @@ def test_auto_batch_fills_the_gpus_free_memory_up_to_21(monkeypatch):
     assert batch_size.auto_batch_size(config, Device("cpu", {"bytes_limit": 10**12})) == 1
 
 
+def test_an_explicit_batch_is_checked_against_the_free_memory(monkeypatch):
+    from tasrp.config import make_run_config
+    from tasrp.platform import batch_size
+
+    class Device:
+        def __init__(self, platform, stats=None):
+            self.platform, self.stats = platform, stats
+
+        def memory_stats(self):
+            return self.stats
+
+    monkeypatch.setattr(batch_size, "run_memory_estimate", lambda config: 2**30)
+    config = make_run_config("tasrp")
+    gpu = Device("gpu", {"bytes_limit": 11 * 2**30, "bytes_in_use": 2**30})  # 10 GiB free
+    batch_size.check_batch_fits(config, 10, gpu)
+    with pytest.raises(batch_size.BatchTooLargeError) as refused:
+        batch_size.check_batch_fits(config, 11, gpu)
+    assert str(refused.value) == (
+        "--batch 11: 11 tasrp runs need about 11.0 GiB, the device's free memory is 10.0 GiB "
+        "(holds 10); ask for fewer or --batch auto"
+    )
+    batch_size.check_batch_fits(config, 10**6, Device("gpu"))  # no statistics: not refused
+    batch_size.check_batch_fits(config, 1, Device("gpu", {"bytes_limit": 0}))  # one is tried
+    monkeypatch.setattr(batch_size, "available_host_bytes", lambda: 3 * 2**30)
+    assert batch_size.batch_capacity(config, Device("cpu")) == 3
+    with pytest.raises(batch_size.BatchTooLargeError, match="the host's available memory"):
+        batch_size.check_batch_fits(config, 4, Device("cpu"))
+    assert batch_size.auto_batch_size(config, Device("cpu")) == 1  # auto stays 1 on the CPU
+
+
 def test_a_run_whose_config_cannot_be_rebuilt_fails_alone_for_good(db, db_target, tmp_path):
     enqueue_grid(db, tiny_grid(seeds="[0, 1, 2]", max_attempts=3))
     with db.session() as session:  # a config this code cannot rebuild, leading the queue

@@ -28,6 +28,7 @@ from tasrp.cli.common import (
 )
 
 if TYPE_CHECKING:
+    from tasrp.platform.grid import Grid
     from tasrp.store.database import Database
 
 
@@ -97,6 +98,8 @@ def run(
 
     from tasrp.store.database import database_url
 
+    if isinstance(batch_size, int) and not queue_only and executor is Executor.local:
+        _check_batch_fits(spec, batch_size)
     database = open_db(db, create=True, upgrade=True)
     report = enqueue_grid(database, spec, retry_failed=retry_failed)
     summary: dict[str, Any] = {"database": database.url, **vars(report)}
@@ -123,6 +126,25 @@ def run(
         typer.echo(" ".join(f"{k}={v}" for k, v in counts.items()))
     if not queue_only and (counts["failed"] or counts["queued"] or counts["running"]):
         raise typer.Exit(EXIT_FAILED)
+
+
+def _check_batch_fits(grid: Grid, batch: int) -> None:
+    """On a machine without GPUs, refuse (exit 2, nothing queued) a `--batch` that one of
+    the grid's batch programs would not fit in the host's available memory; with GPUs each
+    worker checks its card before it claims (`tasrp.platform.worker.run_worker`)."""
+    from tasrp.platform.executors import visible_gpus
+
+    if batch <= 1 or visible_gpus():
+        return
+    with stdout_to_stderr():
+        from tasrp.config import batch_config
+        from tasrp.platform.batch_size import BatchTooLargeError, check_batch_fits
+    programs = {batch_config(cell.config): cell.config for cell in grid.cells}
+    try:
+        for config in programs.values():
+            check_batch_fits(config, batch)
+    except BatchTooLargeError as err:
+        fail(str(err), EXIT_BAD_INPUT)
 
 
 def _run_local(
@@ -275,10 +297,14 @@ def worker(
     )
     stop = threading.Event()
     install_stop_signals(stop)
+    from tasrp.platform.batch_size import BatchTooLargeError
+
     try:
         summary = run_worker(options, stop_requested=stop)
     except KeyError:
         fail(f"no experiment named {experiment!r}", EXIT_BAD_INPUT)
+    except BatchTooLargeError as err:
+        fail(str(err), EXIT_BAD_INPUT)
     outcome = vars(summary)
     if as_json:
         print_json({"worker_id": options.worker_id, **outcome})

@@ -405,6 +405,12 @@ def run_worker(
     db = open_database(options.db, must_exist=True)
     try:
         scope = experiment_id(db, options.experiment) if options.experiment else None
+        if isinstance(limit, int) and limit > 1:
+            from tasrp.platform.batch_size import check_batch_fits
+
+            # Refused before anything is claimed (BatchTooLargeError), by the oldest run's key.
+            for _, config_json in queued_runs(db, experiment=scope)[:1]:
+                check_batch_fits(config_from_json(config_json), limit)
         while not stop_requested.is_set():
             if options.max_runs is not None and summary.handled >= options.max_runs:
                 break
