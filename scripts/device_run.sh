@@ -2,7 +2,8 @@
 # One device command of a grid that takes several (issue 7; docs/gpu.md "Long grids").
 # Resumes from the carried state, runs the grid's workers for at most BUDGET seconds, then
 # stops them (each checkpoints its run and puts it back in the queue) and packs the state
-# into $OUT. Runs continue exactly where they stopped in the next command.
+# into $OUT. Runs continue where they stopped in the next command, their envs reset (the env
+# state does not travel: scripts/device_state.py).
 #
 #   device run, carrying .whl (the state in .device_state/ is tracked and travels with the tree):
 #     TASRP_COMMIT=<sha> bash scripts/gpu.sh bash scripts/device_run.sh experiments/paper-main.yaml 380 [WORKERS [BATCH [STATE]]]
