@@ -369,6 +369,15 @@ def _has_pending(db: Database, experiment: int | None) -> bool:
     return counts["queued"] + counts["running"] > 0
 
 
+def _stored_config(config_json: str) -> RunConfig | None:
+    """A queued run's config, or None when this code cannot rebuild it (its claim then
+    fails it for good: `_rebuild_config`)."""
+    try:
+        return config_from_json(config_json)
+    except Exception:
+        return None
+
+
 def batch_limit(options: WorkerOptions) -> int | Callable[[str], int]:
     """The `size` the worker's claims pass to `claim_batch`: `options.batch` (1 with
     `run_id`), or with AUTO_BATCH the function of the lead's config that
@@ -378,7 +387,11 @@ def batch_limit(options: WorkerOptions) -> int | Callable[[str], int]:
     if options.batch == AUTO_BATCH:
         from tasrp.platform.batch_size import auto_batch_size
 
-        return lambda config_json: auto_batch_size(config_from_json(config_json))
+        def auto(config_json: str) -> int:
+            config = _stored_config(config_json)
+            return 1 if config is None else auto_batch_size(config)
+
+        return auto
     if isinstance(options.batch, bool) or not isinstance(options.batch, int) or options.batch < 1:
         raise ValueError(f"batch must be an integer >= 1 or {AUTO_BATCH!r}, got {options.batch!r}")
     return options.batch
@@ -410,7 +423,9 @@ def run_worker(
 
             # Refused before anything is claimed (BatchTooLargeError), by the oldest run's key.
             for _, config_json in queued_runs(db, experiment=scope)[:1]:
-                check_batch_fits(config_from_json(config_json), limit)
+                config = _stored_config(config_json)
+                if config is not None:
+                    check_batch_fits(config, limit)
         while not stop_requested.is_set():
             if options.max_runs is not None and summary.handled >= options.max_runs:
                 break
