@@ -21,5 +21,6 @@ for w in "${WHEELS[@]}"; do
     --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 --platform any \
     -d .whl "$w"
 done
+"$PY" scripts/trim_wheels.py .whl  # leave out what nothing imports (test data)
 ls -la .whl
 du -sh .whl
