@@ -15,8 +15,8 @@ so the run differs from an uninterrupted one only in the episodes cut at the sli
 and the final training states of done runs (not needed to resume, report or merge). The
 sizes behind that choice (docs/BENCHMARKS.md "checkpoint_size_cpu", paper config, 1,024
 envs): a TASRP run's checkpoint packs to 4.14 MB, 1.40 MB of it the env state, so without it
-12 runs in flight fit the 33 MB the carry leaves beside the wheels and the tree instead of 8;
-the rest (parameters and Adam moments, 2.74 MB) is incompressible floats.
+14 runs in flight fit the 39.6 MB the carry leaves beside the (trimmed) wheels and the tree
+instead of 9; the rest (parameters and Adam moments, 2.74 MB) is incompressible floats.
 An archive larger than PART_BYTES (the device returns at most 16 MiB per file) is written
 as `<archive>.part00`, `.part01`, ... instead, and `join` puts the parts back together here.
 """
