@@ -86,13 +86,16 @@ def _default_device(device: Any) -> Any:
     return device
 
 
+def _capacity(config: RunConfig, free: int) -> int:
+    """How many runs of `config`'s batch `free` bytes hold at `run_memory_estimate` a run."""
+    return int(free // max(1, run_memory_estimate(config)))
+
+
 def batch_capacity(config: RunConfig, device: Any = None) -> int | None:
     """How many runs of `config`'s batch `device` (default: jax's first device) holds in its
     free memory at `run_memory_estimate` bytes a run; None where its memory is not reported."""
     free = free_device_bytes(_default_device(device))
-    if free is None:
-        return None
-    return int(free // max(1, run_memory_estimate(config)))
+    return None if free is None else _capacity(config, free)
 
 
 def auto_batch_size(config: RunConfig, device: Any = None) -> int:
@@ -114,11 +117,13 @@ def check_batch_fits(config: RunConfig, size: int, device: Any = None) -> None:
     if size <= 1:
         return
     device = _default_device(device)
-    fits = batch_capacity(config, device)
-    if fits is None or size <= fits:
+    free = free_device_bytes(device)  # read once: the message names the figure it judged
+    if free is None:
+        return
+    fits = _capacity(config, free)
+    if size <= fits:
         return
     need = size * run_memory_estimate(config)
-    free = free_device_bytes(device) or 0
     where = "the host's available" if device.platform == "cpu" else "the device's free"
     raise BatchTooLargeError(
         f"--batch {size}: {size} {config.algorithm} runs need about {need / 2**30:.1f} GiB, "
