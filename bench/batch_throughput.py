@@ -1,0 +1,167 @@
+"""Run-batch throughput (issue 31): env steps/s summed over a batch of paper-grid runs
+trained as one vmapped program, its iteration time and memory, for several batch sizes.
+
+The members are the paper grids' own configs (experiments/paper-*.yaml, each run once by
+config hash): the TASRP family is TASRP, its five ablations and noisy TASRP x 3 seeds
+(21 runs of one batch key), ordered seed-major so that a batch of k mixes the variants as
+the worker's claim does; MAPPO is its clean and noisy runs x 3 seeds (6). Every program
+(one per batch size) is lowered first, compiled side by side on a thread pool, then timed
+alone: one untimed chunk, then the best of `--repeats` chunks of `--chunk` iterations.
+Memory per row is XLA's figure for the program (arguments + outputs + temporaries, less
+what aliases); the process peak so far is given beside it (rows run in ascending size).
+
+    python -m bench.batch_throughput --family tasrp:1,4,8,16,21 mappo:6 --chunk 10
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import jax
+
+import tasrp  # noqa: F401  (sets the CPU XLA flag before the jax backend starts)
+from bench.common import peak_memory_mib, provenance, write_result
+from tasrp.config import RunConfig, batch_key, make_run_config
+from tasrp.platform.grid import load_grid
+from tasrp.training.train import Trainer
+
+PAPER_GRIDS = ("paper-main", "paper-noise", "paper-ablation")
+
+
+def family_members(lead: str, experiments: Path, num_envs: int | None) -> list[RunConfig]:
+    """The paper grids' distinct runs of `lead`'s batch key (seed-major), at `num_envs`
+    envs per run when given."""
+    key = batch_key(make_run_config(lead))
+    members: dict[str, RunConfig] = {}
+    for name in PAPER_GRIDS:
+        for cell in load_grid(experiments / f"{name}.yaml").cells:
+            if batch_key(cell.config) == key:
+                members.setdefault(cell.config.config_hash(), cell.config)
+    configs = sorted(members.values(), key=lambda c: (c.seed, c.algorithm, c.noise))
+    if num_envs is not None:
+        configs = [
+            dataclasses.replace(config, train=dataclasses.replace(config.train, num_envs=num_envs))
+            for config in configs
+        ]
+    return configs
+
+
+def program_bytes(compiled: Any) -> int | None:
+    """XLA's memory for one call of `compiled`: arguments + outputs + temporaries - aliased."""
+    try:
+        stats = compiled.memory_analysis()
+    except (AttributeError, NotImplementedError, RuntimeError):
+        return None
+    if stats is None:
+        return None
+    return (
+        stats.argument_size_in_bytes
+        + stats.output_size_in_bytes
+        + stats.temp_size_in_bytes
+        - stats.alias_size_in_bytes
+    )
+
+
+def measure_family(
+    lead: str, sizes: list[int], configs: list[RunConfig], chunk: int, repeats: int,
+    threads: int,
+) -> list[dict[str, Any]]:
+    """One row per batch size of `lead`'s family."""
+    if max(sizes) > len(configs):
+        raise SystemExit(f"{lead}: batch {max(sizes)} asked, the paper grids hold {len(configs)}")
+    trainer = Trainer(configs[0])
+    function = trainer.chunk_function(chunk, batched=True)
+    lowered = {size: function.lower(trainer.state_template(size)) for size in sizes}
+
+    def compile_one(size: int) -> tuple[int, Any, float]:
+        start = time.perf_counter()
+        compiled = lowered[size].compile()
+        return size, compiled, time.perf_counter() - start
+
+    with ThreadPoolExecutor(threads) as pool:
+        compiled = {size: (program, s) for size, program, s in pool.map(compile_one, sizes)}
+
+    steps_per_iteration = trainer.steps_per_iteration
+    rows = []
+    for size in sorted(sizes):
+        program, compile_s = compiled[size]
+        state = trainer.init_batch(configs[:size])
+        state, _ = program(state)  # untimed: allocations settle
+        jax.block_until_ready(state)
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            state, _ = program(state)
+            jax.block_until_ready(state)
+            times.append(time.perf_counter() - start)
+        iteration_s = min(times) / chunk
+        memory = program_bytes(program)
+        rows.append({
+            "family": lead,
+            "batch": size,
+            "members": ", ".join(
+                f"{c.algorithm}/{c.noise}/s{c.seed}" for c in configs[:size]
+            ),
+            "num_envs": configs[0].train.num_envs,
+            "env_steps_per_s": size * steps_per_iteration / iteration_s,
+            "per_run_steps_per_s": steps_per_iteration / iteration_s,
+            "iteration_ms": 1e3 * iteration_s,
+            "compile_s": compile_s,
+            "program_mib": None if memory is None else memory / 2**20,
+            "peak_gpu_mib_so_far": peak_memory_mib(),
+        })
+        del state
+        print(rows[-1], flush=True)
+    return rows
+
+
+def parse_family(text: str) -> tuple[str, list[int]]:
+    lead, _, sizes = text.partition(":")
+    try:
+        numbers = sorted({int(size) for size in sizes.split(",")})
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected ALGORITHM:N[,N...]") from None
+    if not lead or not numbers or numbers[0] < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected ALGORITHM:N[,N...] with N >= 1")
+    return lead, numbers
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument(
+        "--family", type=parse_family, nargs="+", default=[("tasrp", [1, 4, 8, 16, 21])],
+        help="a batch key's lead algorithm and the batch sizes, e.g. tasrp:1,4,8 mappo:6",
+    )
+    parser.add_argument("--num-envs", type=int, default=None, help="default: the grids' 1,024")
+    parser.add_argument("--chunk", type=int, default=10, help="iterations per timed call")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--compile-threads", type=int, default=8)
+    parser.add_argument("--experiments", type=Path, default=Path("experiments"))
+    parser.add_argument("--name", default="batch_throughput")
+    args = parser.parse_args()
+    if min(args.chunk, args.repeats, args.compile_threads) < 1:
+        parser.error("--chunk, --repeats and --compile-threads must be >= 1")
+
+    result: dict[str, Any] = {
+        **provenance(),
+        "benchmark": "batch_throughput",
+        "chunk": args.chunk,
+        "repeats": args.repeats,
+        "matmul_precision": str(jax.config.jax_default_matmul_precision or "default (float32)"),
+        "rows": [],
+    }
+    for lead, sizes in args.family:
+        configs = family_members(lead, args.experiments, args.num_envs)
+        result["rows"] += measure_family(
+            lead, sizes, configs, args.chunk, args.repeats, args.compile_threads
+        )
+        write_result(args.name, result)
+
+
+if __name__ == "__main__":
+    main()
