@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import time
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -70,8 +71,8 @@ def program_bytes(compiled: Any) -> int | None:
 def measure_family(
     lead: str, sizes: list[int], configs: list[RunConfig], chunk: int, repeats: int,
     threads: int,
-) -> list[dict[str, Any]]:
-    """One row per batch size of `lead`'s family."""
+) -> Iterator[dict[str, Any]]:
+    """One row per batch size of `lead`'s family, yielded as each is measured."""
     if max(sizes) > len(configs):
         raise SystemExit(f"{lead}: batch {max(sizes)} asked, the paper grids hold {len(configs)}")
     trainer = Trainer(configs[0])
@@ -87,7 +88,6 @@ def measure_family(
         compiled = {size: (program, s) for size, program, s in pool.map(compile_one, sizes)}
 
     steps_per_iteration = trainer.steps_per_iteration
-    rows = []
     for size in sorted(sizes):
         program, compile_s = compiled[size]
         state = trainer.init_batch(configs[:size])
@@ -101,7 +101,7 @@ def measure_family(
             times.append(time.perf_counter() - start)
         iteration_s = min(times) / chunk
         memory = program_bytes(program)
-        rows.append({
+        row = {
             "family": lead,
             "batch": size,
             "members": ", ".join(
@@ -114,10 +114,9 @@ def measure_family(
             "compile_s": compile_s,
             "program_mib": None if memory is None else memory / 2**20,
             "peak_gpu_mib_so_far": peak_memory_mib(),
-        })
+        }
         del state
-        print(rows[-1], flush=True)
-    return rows
+        yield row
 
 
 def parse_family(text: str) -> tuple[str, list[int]]:
@@ -157,10 +156,11 @@ def main() -> None:
     }
     for lead, sizes in args.family:
         configs = family_members(lead, args.experiments, args.num_envs)
-        result["rows"] += measure_family(
+        for row in measure_family(
             lead, sizes, configs, args.chunk, args.repeats, args.compile_threads
-        )
-        write_result(args.name, result)
+        ):
+            result["rows"].append(row)
+            write_result(args.name, result)  # after every row: a cut command keeps them
 
 
 if __name__ == "__main__":
