@@ -6,7 +6,8 @@ config hash): the TASRP family is TASRP, its five ablations and noisy TASRP x 3 
 (21 runs of one batch key), ordered seed-major so that a batch of k mixes the variants as
 the worker's claim does; MAPPO is its clean and noisy runs x 3 seeds (6). Every program
 (one per batch size) is lowered first, compiled side by side on a thread pool, then timed
-alone: one untimed chunk, then the best of `--repeats` chunks of `--chunk` iterations.
+alone (`bench.update_profile.Pieces`): one untimed chunk, then the median of `--repeats`
+chunks of `--chunk` iterations.
 Memory per row is XLA's figure for the program (arguments + outputs + temporaries, less
 what aliases); the process peak so far is given beside it (rows run in ascending size).
 
@@ -17,9 +18,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import time
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +26,7 @@ import jax
 
 import tasrp  # noqa: F401  (sets the CPU XLA flag before the jax backend starts)
 from bench.common import peak_memory_mib, provenance, write_result
+from bench.update_profile import Pieces
 from tasrp.config import RunConfig, batch_key, make_run_config
 from tasrp.platform.grid import load_grid
 from tasrp.training.train import Trainer
@@ -77,30 +77,17 @@ def measure_family(
         raise SystemExit(f"{lead}: batch {max(sizes)} asked, the paper grids hold {len(configs)}")
     trainer = Trainer(configs[0])
     function = trainer.chunk_function(chunk, batched=True)
-    lowered = {size: function.lower(trainer.state_template(size)) for size in sizes}
-
-    def compile_one(size: int) -> tuple[int, Any, float]:
-        start = time.perf_counter()
-        compiled = lowered[size].compile()
-        return size, compiled, time.perf_counter() - start
-
-    with ThreadPoolExecutor(threads) as pool:
-        compiled = {size: (program, s) for size, program, s in pool.map(compile_one, sizes)}
+    pieces = Pieces(repeats, threads)
+    for size in sizes:
+        pieces.add(str(size), function, (trainer.state_template(size),))
+    pieces.compile_all()
 
     steps_per_iteration = trainer.steps_per_iteration
     for size in sorted(sizes):
-        program, compile_s = compiled[size]
         state = trainer.init_batch(configs[:size])
-        state, _ = program(state)  # untimed: allocations settle
-        jax.block_until_ready(state)
-        times = []
-        for _ in range(repeats):
-            start = time.perf_counter()
-            state, _ = program(state)
-            jax.block_until_ready(state)
-            times.append(time.perf_counter() - start)
-        iteration_s = min(times) / chunk
-        memory = program_bytes(program)
+        timed = pieces.time(str(size), state)
+        iteration_s = timed.seconds / chunk
+        memory = program_bytes(pieces.compiled[str(size)])
         row = {
             "family": lead,
             "batch": size,
@@ -111,7 +98,7 @@ def measure_family(
             "env_steps_per_s": size * steps_per_iteration / iteration_s,
             "per_run_steps_per_s": steps_per_iteration / iteration_s,
             "iteration_ms": 1e3 * iteration_s,
-            "compile_s": compile_s,
+            "compile_s": timed.compile_s,
             "program_mib": None if memory is None else memory / 2**20,
             "peak_gpu_mib_so_far": peak_memory_mib(),
         }
