@@ -50,7 +50,9 @@ CURVES = {
         "entropy": (1.0, 1.1, 1.2, 1.25),
         "episode_cost": (0.9, 0.6, 0.4, 0.3),
     },
-    "mappo": {"policy_std": (0.5, 0.8, 1.1, 1.3)},  # no entropy curve recorded
+    # No entropy curve recorded; lambda_c at 0 throughout, as every learner without a
+    # multiplier records it.
+    "mappo": {"policy_std": (0.5, 0.8, 1.1, 1.3), "lambda_c": (0.0, 0.0, 0.0, 0.0)},
 }
 STEPS = (384, 768, 1152, 1536)
 
@@ -127,6 +129,9 @@ def test_calibration_rows_hold_the_planted_rates_shares_and_curves(database, rep
     assert tasrp["lambda_c"] == "3.000 (inside (0, 10): 75 % of points)"
     assert mappo["policy_std"] == "1.300" and mappo["entropy"] == cal.NOT_RECORDED
     assert mappo["lambda_c"] == "none (no multiplier)"
+    numbers = pd.read_csv(report / "calibration.csv").set_index("algorithm")
+    assert numbers.loc["tasrp", "final_lambda_c"] == 3.0
+    assert pd.isna(numbers.loc["mappo", ["final_lambda_c", "lambda_c_inside_share"]]).all()
     assert "FAIL" not in tasrp["check"] and "success >= 0.75: ok" in tasrp["check"]
     assert "lambda_c in (0, cap) mostly: ok" in tasrp["check"]
     assert "collisions <= 0.5 %: FAIL" in mappo["check"] and "std < 1: FAIL" in mappo["check"]

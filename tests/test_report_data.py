@@ -494,6 +494,8 @@ def test_report_command_chooses_grids_with_experiment(cli, tmp_path):
     assert chosen.exit_code == 0, chosen.output
     index = json.loads((tmp_path / "out" / "index.json").read_text())
     assert index["last_build"]["experiments"] == ["fixture-main", "fixture-noise"]
+    # Only --all writes the page, so only --all points to it.
+    assert not (tmp_path / "out" / "index.html").exists() and "index.html" not in chosen.output
 
 
 def test_report_command_on_a_missing_database_exits_2_and_creates_nothing(cli, tmp_path):

@@ -101,6 +101,7 @@ def test_all_without_out_writes_to_a_folder_named_after_the_database(workdir):
     assert {k: v for k, v in after.items() if not k.startswith("tasrp/")} == committed
     assert "tasrp/index.json" in after and "tasrp/table8.md" in after
     assert "Training budget:" in result.stderr
+    assert "open reports/tasrp/index.html" in result.stderr
 
 
 def test_the_default_folder_is_named_after_the_sqlite_file_or_the_database():

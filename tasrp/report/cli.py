@@ -305,9 +305,10 @@ def _write_report(
     index = json.loads((out / "index.json").read_text(encoding="utf-8"))
     gaps = sum(len(item["missing"]) for item in index["items"].values())
     last = index["last_build"]
+    page = f"open {out / HTML_FILE} " if (out / HTML_FILE) in written else ""
     typer.echo(
         f"{len(written)} files in {out}/ ({gaps} missing cells or series, "
-        f"{len(last['unfinished'])} runs not done); open {out / HTML_FILE} "
+        f"{len(last['unfinished'])} runs not done); {page}"
         f"({out / 'README.md'} lists every file)",
         err=True,
     )
