@@ -53,14 +53,17 @@ class SmokeRun:
 
 @pytest.fixture(scope="session")
 def smoke_run(tmp_path_factory) -> SmokeRun:
-    """`tasrp run experiments/smoke.yaml --db results.db --workers 2 --json` in a fresh folder.
+    """`tasrp run experiments/smoke.yaml --db results.db --workers 1 --json` in a fresh folder.
 
     Training and evaluating the smoke grid is the slowest thing the suite does (minutes of
     MJX compiles on 2 cores), so the platform and report end-to-end tests share one run.
+    One worker: its two runs share the env's reset and evaluation programs, which a second
+    worker compiled at the same time, before either was in the compile cache (the same
+    results for less CPU time: docs/BENCHMARKS.md `smoke_grid_workers_cpu`).
     """
     workdir = tmp_path_factory.mktemp("smoke-grid")
     completed = run_tasrp(
-        "run", str(SMOKE_GRID), "--db", "results.db", "--workers", "2", "--json",
+        "run", str(SMOKE_GRID), "--db", "results.db", "--workers", "1", "--json",
         cwd=workdir, timeout=1800,
     )
     return SmokeRun(workdir, completed)
