@@ -198,7 +198,7 @@ def test_a_baseline_gates_test_protocol_runs_only(database, tmp_path):
 
 def test_diagnostics_figure_draws_one_line_per_run_and_names_the_absent_curves(database,
                                                                                report):
-    _, validation = database
+    fixture, validation = database
     index = json.loads((report / "index.json").read_text())
     item = index["items"]["diagnostics"]
     assert set(item["runs"]) == {str(r) for r in validation.values()}
@@ -207,12 +207,9 @@ def test_diagnostics_figure_draws_one_line_per_run_and_names_the_absent_curves(d
     image = matplotlib.image.imread(report / "diagnostics.png")
     assert image.shape[0] > 100 and image.std() > 0
     assert (report / "diagnostics.pdf").read_bytes().startswith(b"%PDF")
-    curves = pd.DataFrame(
-        [{"run_id": run, "algorithm": a, "seed": 0, "env_step": step, "metric": m, "value": v}
-         for a, run in validation.items() for m, values in CURVES[a].items()
-         for step, v in zip(STEPS, values, strict=True)]
-    )
-    figure = fg.build_diagnostics_figure(curves)
+    # The curves as the report reads them: MAPPO's stored lambda_c zeros are not among them.
+    curves = load_report_data(fixture.url).curves
+    figure = fg.build_diagnostics_figure(curves[curves["run_id"].isin(validation.values())])
     lines = [len(ax.get_lines()) for ax in figure.figure.axes[:4]]
     assert lines == [1, 2, 1, 1]  # entropy, policy std, lambda_c, episode cost
     assert set(figure.missing) == {"mappo seed 0:entropy", "mappo seed 0:episode_cost"}

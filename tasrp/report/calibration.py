@@ -179,9 +179,6 @@ def _calibration_row(
              f"{100 * share:.2f} %"]
         )
     row["collision_share"] = collisions / instances if instances else math.nan
-    # Every learner records a lambda_c curve; without a multiplier it holds 0 and is dropped.
-    if algorithm not in pv.LAGRANGIAN_ALGORITHMS:
-        curves = curves[curves["metric"] != "lambda_c"]
     for metric in ("policy_std", "entropy", "lambda_c"):
         row[f"final_{metric}"] = _final_value(curves, run_id, metric)
     lambdas = curves[(curves["run_id"] == run_id) & (curves["metric"] == "lambda_c")]["value"]

@@ -23,7 +23,8 @@ Frames (one row per ...):
   `time_to_first_capture, captured_share, mean_return, mean_cost`. The table and figure
   builders call the validation scenario `scenario`: `builder_evaluations` renames;
 - curves (run, env step, metric): `run_id, algorithm, scenario, noise, seed, env_step,
-  metric, value`; points stored as NULL (the job reported NaN) are dropped;
+  metric, value`; points stored as NULL (the job reported NaN) are dropped, and so is the
+  lambda_c curve of a learner without a multiplier (recorded as 0 throughout);
 - trajectories: one `TrajectoryRecord` per readable `trajectory` artifact (an `.npz`),
   with the `LayoutView` / `TrajectoryView` of Figures 7 and 8.
 """
@@ -41,6 +42,7 @@ import pandas as pd
 
 from tasrp.config import TEST_PROTOCOL, VALIDATION_SCENARIOS
 from tasrp.env.params import EnvParams
+from tasrp.report import paper_values as pv
 from tasrp.report.figures import LayoutView, TrajectoryView
 from tasrp.report.table_types import ATTEMPT_LIST_SEPARATOR
 from tasrp.store import report_queries as queries
@@ -250,10 +252,13 @@ def read_evaluations(db: Database) -> pd.DataFrame:
 
 def read_curves(db: Database) -> pd.DataFrame:
     """Training-curve points of done runs: `[points, CURVE_FRAME_COLUMNS]`; NULL values
-    (NaN reported by the job, e.g. a window without finished episodes) are dropped."""
+    (NaN reported by the job, e.g. a window without finished episodes) are dropped, and so
+    is lambda_c outside pv.LAGRANGIAN_ALGORITHMS."""
     frame = pd.DataFrame(queries.done_curves(db), columns=list(CURVE_FRAME_COLUMNS))
     frame["value"] = frame["value"].astype(float)
-    return frame
+    # Every learner records lambda_c; without a multiplier it is a constant 0, not read.
+    no_multiplier = ~frame["algorithm"].isin(pv.LAGRANGIAN_ALGORITHMS)
+    return frame[~((frame["metric"] == "lambda_c") & no_multiplier)].reset_index(drop=True)
 
 
 def read_trajectories(

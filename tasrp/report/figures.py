@@ -347,12 +347,11 @@ def build_diagnostics_figure(
         absent = []
         for run in runs.itertuples(index=False):
             label = f"{_algorithm_label(run.algorithm)} seed {run.seed}"
-            if metric == "lambda_c" and run.algorithm not in pv.LAGRANGIAN_ALGORITHMS:
-                continue  # its recorded lambda_c is a constant 0, no multiplier
             mine = curves[(curves["run_id"] == run.run_id) & (curves["metric"] == metric)]
             if mine.empty:
-                absent.append(label)
-                missing.append(f"{run.algorithm} seed {run.seed}:{metric}")
+                if metric != "lambda_c" or run.algorithm in pv.LAGRANGIAN_ALGORITHMS:
+                    absent.append(label)
+                    missing.append(f"{run.algorithm} seed {run.seed}:{metric}")
                 continue
             mine = mine.sort_values("env_step")
             ax.plot(mine["env_step"], mine["value"], color=PALETTE.get(run.algorithm, "0.4"),
