@@ -1,0 +1,173 @@
+"""How and when a stored policy's evaluation episodes fail: a CPU diagnostic (issue 30).
+
+Re-runs a finished run's stored policy (its `policy` artifact, as `tasrp evaluate` does) on
+the validation protocol and records every step of every episode, then describes the
+failures the evaluation table only counts: when in the episode each kind happens, where the
+two UAVs were relative to the target and to each other in the second before an inter-UAV
+collision, and how much of an episode both UAVs spend inside the capture radius or within
+d_min of each other.
+
+    JAX_PLATFORMS=cpu python scripts/failure_anatomy.py --db registry/calibration.db \
+        --runs 6 7 10 --instances 128 --out /tmp/anatomy.json
+
+Prints one block per run and scenario; `--out` writes the same numbers as JSON. Nothing is
+written to the database.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from tasrp.config import VALIDATION_PROTOCOL, RunConfig
+from tasrp.env import PursuitEnv
+from tasrp.platform.reevaluate import ReevaluationError, evaluation_protocol, find_policy
+from tasrp.store.database import open_database
+from tasrp.training.evaluate import ScenarioEvaluator
+from tasrp.training.train import load_policy_file, make_policy_apply
+
+LOOKBACK_S = 1.0  # the window before an inter-UAV collision that is described
+
+
+def record_episodes(config: RunConfig, policy: Any, scenario: str) -> dict[str, np.ndarray]:
+    """Every step of `config.eval`'s episodes of one scenario, without auto-reset:
+    uav `[T, B, 2, 3]`, target `[T, B, 3]` (after each action) and the step's flags
+    `[T, B]` (done, crash_obstacle, crash_boundary, collision_uav), T = episode_actions."""
+    apply = make_policy_apply(config)
+    initial = ScenarioEvaluator(config, apply).initial_states(scenario)
+    env = PursuitEnv(config.env.replace(scenario="mixed"))
+    transition = jax.vmap(env.transition)
+
+    def step(state: Any, _: None) -> tuple[Any, dict[str, jax.Array]]:
+        state, _ = transition(state, apply(policy, state.obs))
+        info = state.info
+        return state, {
+            "uav": info["uav_pos"], "target": info["target_pos"], "done": state.done > 0,
+            "crash_obstacle": info["crash_obstacle"], "crash_boundary": info["crash_boundary"],
+            "collision_uav": info["collision_uav"],
+        }
+
+    start = {"uav": initial.info["uav_pos"], "target": initial.info["target_pos"]}
+    run = jax.jit(lambda s: jax.lax.scan(step, s, None, length=config.env.episode_actions)[1])
+    steps = jax.device_get(run(initial))
+    return {k: np.asarray(v) for k, v in steps.items()} | {
+        f"start_{k}": np.asarray(v) for k, v in start.items()
+    }
+
+
+def describe(steps: dict[str, np.ndarray], config: RunConfig) -> dict[str, Any]:
+    """The numbers of one scenario's episodes (the module docstring's list)."""
+    env = config.env
+    dt = float(env.action_dt)
+    horizon, batch = steps["done"].shape
+    ended = steps["done"].any(axis=0)
+    end = np.where(ended, steps["done"].argmax(axis=0), horizon - 1)  # [B]
+    live = np.arange(horizon)[:, None] <= end[None, :]  # [T, B] steps up to the end
+    distance = np.linalg.norm(steps["uav"] - steps["target"][:, :, None, :], axis=-1)  # [T,B,2]
+    separation = np.linalg.norm(steps["uav"][:, :, 0] - steps["uav"][:, :, 1], axis=-1)
+    at_end = {k: steps[k][end, np.arange(batch)] & ended for k in
+              ("collision_uav", "crash_obstacle", "crash_boundary")}
+    capture = float(env.capture_radius)
+    inside = distance <= capture
+    close = separation < env.teammate_safe_distance
+    out: dict[str, Any] = {
+        "episodes": int(batch),
+        "start_separation_m": _quantiles(
+            np.linalg.norm(steps["start_uav"][:, 0] - steps["start_uav"][:, 1], axis=-1)
+        ),
+        "share_of_live_steps_both_inside_capture": float((inside.all(-1) & live).sum()
+                                                          / live.sum()),
+        "share_of_live_steps_one_inside_capture": float((inside.any(-1) & live).sum()
+                                                         / live.sum()),
+        "share_of_live_steps_within_d_min": float((close & live).sum() / live.sum()),
+    }
+    # Speed at the end: the faster UAV's displacement over the last action (m/s).
+    previous = np.where((end > 0)[:, None, None], steps["uav"][np.maximum(end - 1, 0),
+                                                             np.arange(batch)],
+                        steps["start_uav"])
+    speed = np.linalg.norm(steps["uav"][end, np.arange(batch)] - previous, axis=-1).max(-1) / dt
+    for kind, flags in at_end.items():
+        times = (end[flags] + 1) * dt
+        out[kind] = {"episodes": int(flags.sum()), "time_s": _quantiles(times),
+                     "share_of_episodes_before_2s": float((flags & ((end + 1) * dt <= 2.0)).mean()),
+                     "speed_at_end_m_s": _quantiles(speed[flags])}
+    collided = np.flatnonzero(at_end["collision_uav"])
+    window = max(1, round(LOOKBACK_S / dt))
+    before = []
+    for b in collided:
+        t0 = max(0, end[b] - window)
+        d = distance[t0:end[b] + 1, b]  # [w, 2]
+        before.append({
+            "nearer_uav_to_target_m": float(d[-1].min()),
+            "farther_uav_to_target_m": float(d[-1].max()),
+            "both_inside_capture_at_collision": bool((d[-1] <= capture).all()),
+            "either_inside_capture_in_last_second": bool((d <= capture).any()),
+            "separation_1s_before_m": float(separation[t0, b]),
+            "steps_within_d_min_before": int(close[t0:end[b] + 1, b].sum()),
+        })
+    if before:
+        out["collision_context"] = {
+            "nearer_uav_to_target_m": _quantiles([c["nearer_uav_to_target_m"] for c in before]),
+            "farther_uav_to_target_m": _quantiles([c["farther_uav_to_target_m"]
+                                                   for c in before]),
+            "share_both_inside_capture_at_collision": float(np.mean(
+                [c["both_inside_capture_at_collision"] for c in before])),
+            "share_either_inside_capture_in_last_second": float(np.mean(
+                [c["either_inside_capture_in_last_second"] for c in before])),
+            "separation_1s_before_m": _quantiles([c["separation_1s_before_m"] for c in before]),
+            "steps_within_d_min_before": _quantiles([c["steps_within_d_min_before"]
+                                                     for c in before]),
+        }
+    return out
+
+
+def _quantiles(values: Any) -> dict[str, float] | None:
+    """10th, 50th and 90th percentiles (None for no values)."""
+    values = np.asarray(values, np.float64)
+    if values.size == 0:
+        return None
+    p10, p50, p90 = np.percentile(values, [10, 50, 90])
+    return {"p10": round(float(p10), 3), "p50": round(float(p50), 3),
+            "p90": round(float(p90), 3)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--db", required=True, help="database URL or SQLite path")
+    parser.add_argument("--runs", nargs="+", required=True, help="run ids (done, with a policy)")
+    parser.add_argument("--instances", type=int, default=128, help="episodes per scenario")
+    parser.add_argument("--scenarios", nargs="+", default=["random", "blocking", "gate"])
+    parser.add_argument("--out", type=Path, help="write the numbers as JSON here")
+    args = parser.parse_args(argv)
+    database = open_database(args.db, upgrade=False, must_exist=True)
+    results: dict[str, Any] = {}
+    for ref in args.runs:
+        try:
+            found = find_policy(database, ref, Path.cwd())
+            protocol = evaluation_protocol(found.config, rounds=1, instances=args.instances,
+                                           scenarios=tuple(args.scenarios),
+                                           protocol=VALIDATION_PROTOCOL)
+        except ReevaluationError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        config = dataclasses.replace(found.config, eval=protocol)
+        policy = load_policy_file(found.policy_path, config)
+        for scenario in args.scenarios:
+            numbers = describe(record_episodes(config, policy, scenario), config)
+            key = f"run {found.run_id} {config.algorithm} {scenario}"
+            results[key] = numbers
+            print(key, json.dumps(numbers, indent=1), flush=True)
+    if args.out:
+        args.out.write_text(json.dumps(results, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
