@@ -74,6 +74,9 @@ class TrainConfig:
     # Clamp of every actor's log-std (skrl GaussianMixin clip_log_std; docs/training.md).
     min_log_std: float = -20.0
     max_log_std: float = -0.1  # std <= e^-0.1 = 0.905 < 1, the half-width of the action range
+    # The actor shared by both agents (MAPPO, the TASRP family) also reads the agent's one-hot
+    # id, so that the two can act differently in the same situation (docs/training.md).
+    actor_agent_id: bool = False
 
     @property
     def steps_per_iteration(self) -> int:

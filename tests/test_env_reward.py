@@ -76,7 +76,8 @@ HOVER = EnvParams().hover_command
 STILL = jnp.zeros((2, 3))  # body rates
 
 
-def reward(before, after, gap=1.0, failure=False, angvel=STILL, thrust=(HOVER, HOVER), **weights):
+def reward(before, after, gap=1.0, failure=False, angvel=STILL, thrust=(HOVER, HOVER),
+           progress_so_far=0.0, **weights):  # fmt: skip
     params = EnvParams(**weights)
     return np.asarray(
         task_reward(
@@ -87,6 +88,7 @@ def reward(before, after, gap=1.0, failure=False, angvel=STILL, thrust=(HOVER, H
             jnp.asarray(angvel, jnp.float32),
             jnp.asarray(thrust, jnp.float32),
             params,
+            jnp.asarray(progress_so_far, jnp.float32),
         )
     )
 
@@ -105,6 +107,58 @@ def test_task_reward_team_terms_by_hand():
     crashed = reward([1.0, 0.30], [0.9, 0.20], failure=True, angvel=angvel, thrust=thrust,
                      reward_progress=2.0, reward_capture=1.0, reward_crash=3.0)  # fmt: skip
     np.testing.assert_allclose(crashed, team - own - 3.0, rtol=1e-5, atol=1e-6)
+
+
+def test_a_failure_forfeits_the_progress_the_episode_was_paid():
+    # The team closed 2.0 m earlier (10.0 paid at 5 per m) and 0.1 m on this step, then crashes.
+    p = EnvParams()
+    kept = reward([1.0, 1.5], [0.9, 1.5], failure=True, progress_so_far=10.0)
+    forfeited = reward([1.0, 1.5], [0.9, 1.5], failure=True, progress_so_far=10.0,
+                       failure_forfeits_progress=True)  # fmt: skip
+    # Kept: this step's 0.5 is paid; forfeited: the 10.0 paid earlier is taken back instead.
+    np.testing.assert_allclose(kept - forfeited, [p.reward_progress * 0.1 + 10.0] * 2, rtol=1e-5)
+    # Without a failure the switch changes nothing, and the default keeps the progress.
+    np.testing.assert_allclose(
+        reward([1.0, 1.5], [0.9, 1.5], progress_so_far=10.0, failure_forfeits_progress=True),
+        reward([1.0, 1.5], [0.9, 1.5], progress_so_far=10.0),
+    )
+    assert not EnvParams().failure_forfeits_progress
+
+
+def test_the_env_hands_the_reward_the_progress_its_episode_was_paid():
+    # Scripted dashes in the real env with the switch on: on every step, the reward equals
+    # task_reward evaluated by hand on the step's positions with the progress summed since
+    # the episode's start (from the positions too), so a failure step takes back exactly that.
+    from tasrp.env import PursuitEnv
+    from tasrp.env.reward import teammate_distance
+
+    params = EnvParams(failure_forfeits_progress=True, episode_actions=200)
+    pursuit = PursuitEnv(params)
+    state = jax.vmap(pursuit.reset)(jax.random.split(jax.random.PRNGKey(3), 4))
+    dash = jnp.array([[1.0, 0.0, 0.3, 0.0]] * 2)  # full thrust, pitched: it leaves fast
+    step = jax.jit(jax.vmap(lambda s: pursuit.transition(s, dash)[0]))
+    paid = np.zeros(4)  # progress summed from the positions, per env
+    live = np.ones(4, bool)
+    failures = 0
+    for _ in range(200):
+        before = state.info
+        state = step(state)
+        after = state.info
+        for env in np.flatnonzero(live):
+            d0 = np.linalg.norm(before["target_pos"][env][None] - before["uav_pos"][env], axis=-1)
+            d1 = np.linalg.norm(after["target_pos"][env][None] - after["uav_pos"][env], axis=-1)
+            expected = task_reward(
+                jnp.asarray(d0), jnp.asarray(d1), teammate_distance(after["uav_pos"][env]),
+                after["failure"][env], after["uav_angvel"][env], dash[:, 0], params,
+                jnp.asarray(paid[env], jnp.float32),
+            )
+            np.testing.assert_allclose(state.reward[env], expected, rtol=1e-4, atol=1e-5)
+            paid[env] += params.reward_progress * (d0.min() - d1.min())
+            failures += int(after["failure"][env])
+        live &= ~np.asarray(state.done > 0)
+        if not live.any():
+            break
+    assert failures == 4  # every dash ended in a failure
 
 
 def test_one_capture_pays_both_uavs():

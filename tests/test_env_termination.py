@@ -111,6 +111,7 @@ def test_failure_ends_the_episode_for_both_uavs(planted_step):
     np.testing.assert_array_equal(qpos[:, 3:], np.tile([1.0, 0, 0, 0], (2, 1)))
     np.testing.assert_array_equal(after.pipeline_state.qvel[i], 0.0)
     np.testing.assert_array_equal(after.info["acc_return"][i], 0.0)
+    assert float(after.info["acc_progress"][i]) == 0.0  # the new episode has been paid none
     assert int(after.info["episode_length"][i]) == 1
 
 

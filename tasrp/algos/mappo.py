@@ -11,9 +11,10 @@ import jax.numpy as jnp
 from tasrp.algos.base import Algorithm, Batch, LearnerState, PolicyOutput
 from tasrp.algos.critics import Critics, make_optimizer
 from tasrp.algos.losses import entropy_bonus
-from tasrp.algos.networks import gaussian_actor
+from tasrp.algos.networks import actor_input, actor_input_size, gaussian_actor
 from tasrp.algos.ppo import ppo_update, surrogate_terms
 from tasrp.config import RunConfig
+from tasrp.env.model import NUM_UAVS
 
 Array = jax.Array
 ACTION_SIZE = 4
@@ -38,7 +39,8 @@ def build_mappo(config: RunConfig) -> Algorithm:
 
     def init(key: Array, obs_size: int, critic_input_size: int) -> LearnerState:
         actor_key, critic_key = jax.random.split(key)
-        actor_params = actor.init(actor_key, jnp.zeros((1, obs_size), jnp.float32))
+        width = actor_input_size(obs_size, train, NUM_UAVS)
+        actor_params = actor.init(actor_key, jnp.zeros((1, width), jnp.float32))
         critic_params = critics.init(critic_key, critic_input_size)
         return LearnerState(
             actor_params=actor_params,
@@ -50,7 +52,7 @@ def build_mappo(config: RunConfig) -> Algorithm:
 
     def policy(actor_params, obs_norm: Array, obs_raw: Array) -> PolicyOutput:
         del obs_raw  # the monolithic actor sees only the normalised observation
-        mean, log_std = actor.apply(actor_params, obs_norm)
+        mean, log_std = actor.apply(actor_params, actor_input(obs_norm, train.actor_agent_id))
         return PolicyOutput(mean, jnp.broadcast_to(log_std, mean.shape), {})
 
     def actor_loss(actor_params, minibatch: Batch, lagrange: Array):

@@ -24,6 +24,21 @@ POLICY_GAIN = 0.01
 VALUE_GAIN = 1.0
 
 
+def actor_input(obs_norm: Array, with_agent_id: bool) -> Array:
+    """A shared actor's input `[..., A, O]` -> `[..., A, O + A]` with each agent's one-hot id
+    appended (`train.actor_agent_id`), else the normalised observation unchanged."""
+    if not with_agent_id:
+        return obs_norm
+    agents = obs_norm.shape[-2]
+    ids = jnp.broadcast_to(jnp.eye(agents, dtype=obs_norm.dtype), (*obs_norm.shape[:-1], agents))
+    return jnp.concatenate([obs_norm, ids], axis=-1)
+
+
+def actor_input_size(obs_size: int, train: TrainConfig, agents: int) -> int:
+    """The width of `actor_input` for observations of `obs_size` values."""
+    return obs_size + (agents if train.actor_agent_id else 0)
+
+
 def dense(features: int, gain: float, name: str | None = None) -> nn.Dense:
     """Dense layer with orthogonal(gain) kernel and zero bias."""
     return nn.Dense(

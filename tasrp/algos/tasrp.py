@@ -33,10 +33,11 @@ from tasrp.algos.base import Algorithm, Batch, LearnerState, PolicyFn, PolicyOut
 from tasrp.algos.critics import Critics, make_optimizer
 from tasrp.algos.lagrange import finished_episode_cost, lagrange_update
 from tasrp.algos.losses import entropy_bonus
-from tasrp.algos.networks import MLP, POLICY_GAIN, LogStd, dense
+from tasrp.algos.networks import MLP, POLICY_GAIN, LogStd, actor_input, actor_input_size, dense
 from tasrp.algos.ppo import ppo_update, surrogate_terms
 from tasrp.config import RunConfig, TasrpConfig, TrainConfig
 from tasrp.env import geometry
+from tasrp.env.model import NUM_UAVS
 from tasrp.env.params import EnvParams
 
 Array = jax.Array
@@ -139,6 +140,7 @@ def tasrp_policy(
     cfg: TasrpConfig,
     env: EnvParams,
     switches: TasrpSwitches,
+    with_agent_id: bool,
     actor_params: Any,
     obs_norm: Array,
     obs_raw: Array,
@@ -146,10 +148,11 @@ def tasrp_policy(
     """The fused Gaussian of Eqs. 18-25 for `[..., A, O]` observations.
 
     Risk (Eq. 23) comes from the raw observation; without explicit risk r = 1; without the
-    residual branch the mean is mu_trk. extras: residual [..., A, 2], gate, risk, alpha
-    [..., A] (computed for every variant).
+    residual branch the mean is mu_trk; with `with_agent_id` the encoder also reads the
+    agent's one-hot id (`networks.actor_input`). extras: residual [..., A, 2], gate, risk,
+    alpha [..., A] (computed for every variant).
     """
-    heads = actor.apply(actor_params, obs_norm)
+    heads = actor.apply(actor_params, actor_input(obs_norm, with_agent_id))
     log_std = jnp.broadcast_to(heads.log_std, heads.tracking.shape)
     risk = jnp.where(
         _on(switches.use_explicit_risk),
@@ -220,13 +223,14 @@ def build_tasrp(config: RunConfig, switches: TasrpSwitches | None = None) -> Alg
     )
     critics = Critics(tuple(train.hidden_sizes), uses_cost=True, cost_loss_on=switches.use_cost)
     actor_tx, critic_tx = make_optimizer(train), make_optimizer(train)
-    policy = partial(tasrp_policy, actor, cfg, env, switches)
+    policy = partial(tasrp_policy, actor, cfg, env, switches, train.actor_agent_id)
     actor_loss = partial(tasrp_actor_loss, policy, cfg, switches, train, env)
     cost_on = _on(switches.use_cost)
 
     def init(key: Array, obs_size: int, critic_input_size: int) -> LearnerState:
         actor_key, critic_key = jax.random.split(key)
-        actor_params = actor.init(actor_key, jnp.zeros((1, obs_size), jnp.float32))
+        width = actor_input_size(obs_size, train, NUM_UAVS)
+        actor_params = actor.init(actor_key, jnp.zeros((1, width), jnp.float32))
         critic_params = critics.init(critic_key, critic_input_size)
         return LearnerState(
             actor_params=actor_params,

@@ -97,6 +97,7 @@ class EnvParams:
     reward_capture: float = 0.2  # per action while either UAV is within r_c
     reward_separation: float = 0.5  # at contact; linear from 0 at d_min (0.25 at d_col)
     reward_crash: float = 5.0
+    failure_forfeits_progress: bool = False  # a failure takes back the episode's progress term
     reward_body_rate: float = 2e-4  # per (rad/s)^2
     reward_thrust: float = 0.01  # per (u_T - u_hover)^2
     cost_obstacle_distance: float = 0.3  # m: obstacle surface closer than this costs

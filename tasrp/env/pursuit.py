@@ -39,7 +39,13 @@ from tasrp.env.observation import (
     observation_parts,
 )
 from tasrp.env.params import EnvParams
-from tasrp.env.reward import safety_cost, step_events, task_reward, teammate_distance
+from tasrp.env.reward import (
+    safety_cost,
+    step_events,
+    task_reward,
+    team_progress,
+    teammate_distance,
+)
 from tasrp.env.target import TargetState, init_target, step_target
 
 _LEVEL = jnp.array([1.0, 0.0, 0.0, 0.0])
@@ -103,6 +109,7 @@ class PursuitEnv(PipelineEnv):
             "acc_success": jnp.asarray(False),
             "acc_first_capture": jnp.asarray(-1, jnp.int32),
             "acc_captured_steps": jnp.asarray(0, jnp.int32),
+            "acc_progress": jnp.zeros(()),
         }
 
     def reset(
@@ -246,6 +253,7 @@ class PursuitEnv(PipelineEnv):
             phys.uav_angvel,
             action[:, 0],
             p,
+            info["acc_progress"],
         )
         cost = safety_cost(phys.uav_pos, obstacles, failure, p)
         obs = self._observe(k_noise, phys, info["noise_std"])
@@ -259,6 +267,7 @@ class PursuitEnv(PipelineEnv):
             "acc_success": info["acc_success"] | events.captured,
             "acc_first_capture": first,
             "acc_captured_steps": info["acc_captured_steps"] + events.captured.astype(jnp.int32),
+            "acc_progress": info["acc_progress"] + team_progress(dist_before, dist_after, p),
         }
         new_info = {
             **info,

@@ -108,6 +108,12 @@ def safety_cost(uav_pos: Array, obstacles: Array, failure: Array, params: EnvPar
     return failure.astype(jnp.float32) + per_step_weight * shaped
 
 
+def team_progress(dist_before: Array, dist_after: Array, params: EnvParams) -> Array:
+    """The team progress term []: reward_progress x how much the nearer pursuer's target
+    distance closed over the step (dist_* [2], m)."""
+    return params.reward_progress * (dist_before.min() - dist_after.min())
+
+
 def task_reward(
     dist_before: Array,
     dist_after: Array,
@@ -116,13 +122,19 @@ def task_reward(
     angvel: Array,
     thrust_command: Array,
     params: EnvParams,
+    progress_so_far: Array,
 ) -> Array:
     """Per-agent reward [2]: the team terms, equal for both, plus each agent's own control
     penalties. dist_* [2] target distances (m) before / after the step, teammate_gap []
     |p_1 - p_2| after it (m), failure [], angvel [2, 3] body rates (rad/s), thrust_command [2]
-    clipped u_T."""
-    team_before, team_after = dist_before.min(), dist_after.min()
-    progress = params.reward_progress * (team_before - team_after)
+    clipped u_T, progress_so_far [] the team progress paid earlier in the episode. With
+    `failure_forfeits_progress` a failure step takes back all progress the episode was paid,
+    this step's included: the progress term is then a potential difference whose potential
+    is zero at the start and at a failure, so a dash that ends in a crash earns none."""
+    progress = team_progress(dist_before, dist_after, params)
+    forfeit = params.failure_forfeits_progress & failure
+    progress = jnp.where(forfeit, -progress_so_far, progress)
+    team_after = dist_after.min()
     proximity = params.reward_proximity * jnp.exp(-team_after / params.reward_proximity_length)
     capture = params.reward_capture * (team_after <= params.capture_radius).astype(jnp.float32)
     separation = params.reward_separation * _intrusion(teammate_gap, params.teammate_safe_distance)
