@@ -1,7 +1,7 @@
 # Second calibration of issue 30 (docs/training.md "Calibration (issue 30)"): the first
 # (fidelity.yaml, 2026-12-22) missed its targets, and its stored policies show why
 # (scripts/failure_anatomy.py): 24-62 % of all validation episodes end on an obstacle within
-# 2 s, hit at 1.4-3.4 m/s, because the team progress term keeps the distance a dash closed
+# 2 s, hit at 1.4-3.3 m/s, because the team progress term keeps the distance a dash closed
 # when the dash ends in a crash; and the one actor that MAPPO and TASRP share between the
 # UAVs flies both as one (within d_min of each other on 18-24 % of steps, against 0-0.1 %
 # for the per-agent actors), until they touch. Two switches answer them, for every
