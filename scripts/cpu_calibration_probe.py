@@ -21,10 +21,15 @@ from pathlib import Path
 
 from failure_anatomy import describe, record_episodes
 
-from tasrp.config import ALGORITHM_NAMES, VALIDATION_PROTOCOL, ConfigError, make_run_config
+from tasrp.config import (
+    ALGORITHM_NAMES,
+    VALIDATION_PROTOCOL,
+    VALIDATION_SCENARIOS,
+    ConfigError,
+    make_run_config,
+)
 from tasrp.training.train import Trainer, seed_key
 
-SCENARIOS = ("random", "blocking", "gate")
 CHUNK = 50  # iterations per jitted chunk
 
 
@@ -47,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
             train={"num_envs": args.envs, "total_env_steps": int(args.steps),
                    "actor_agent_id": args.agent_id},
             eval={"protocol": VALIDATION_PROTOCOL, "rounds": 1, "instances": args.instances,
-                  "scenarios": list(SCENARIOS)},
+                  "scenarios": list(VALIDATION_SCENARIOS)},
         )
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
@@ -63,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"iteration {done}/{iterations} after {time.time() - started:.0f} s", flush=True)
     policy = trainer.policy_params(state)
     results = {}
-    for scenario in SCENARIOS:
+    for scenario in VALIDATION_SCENARIOS:
         numbers = describe(record_episodes(config, policy, scenario), config)
         results[scenario] = numbers
         ends = {k: (numbers[k]["episodes"], round(numbers[k]["share_of_episodes_before_2s"], 3))

@@ -26,7 +26,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from tasrp.config import VALIDATION_PROTOCOL, RunConfig
+from tasrp.config import VALIDATION_PROTOCOL, VALIDATION_SCENARIOS, RunConfig
 from tasrp.env import PursuitEnv
 from tasrp.platform.reevaluate import ReevaluationError, evaluation_protocol, find_policy
 from tasrp.store.database import open_database
@@ -99,31 +99,21 @@ def describe(steps: dict[str, np.ndarray], config: RunConfig) -> dict[str, Any]:
                      "share_of_episodes_before_2s": float((flags & ((end + 1) * dt <= 2.0)).mean()),
                      "speed_at_end_m_s": _quantiles(speed[flags])}
     collided = np.flatnonzero(at_end["collision_uav"])
-    window = max(1, round(LOOKBACK_S / dt))
-    before = []
-    for b in collided:
-        t0 = max(0, end[b] - window)
-        d = distance[t0:end[b] + 1, b]  # [w, 2]
-        before.append({
-            "nearer_uav_to_target_m": float(d[-1].min()),
-            "farther_uav_to_target_m": float(d[-1].max()),
-            "both_inside_capture_at_collision": bool((d[-1] <= capture).all()),
-            "either_inside_capture_in_last_second": bool((d <= capture).any()),
-            "separation_1s_before_m": float(separation[t0, b]),
-            "steps_within_d_min_before": int(close[t0:end[b] + 1, b].sum()),
-        })
-    if before:
+    if collided.size:
+        window = max(1, round(LOOKBACK_S / dt))
+        first = np.maximum(0, end[collided] - window)  # the window's first step, per collision
+        at_collision = distance[end[collided], collided]  # [C, 2]
+        t = np.arange(horizon)[:, None]
+        in_window = (t >= first) & (t <= end[collided])  # [T, C]
         out["collision_context"] = {
-            "nearer_uav_to_target_m": _quantiles([c["nearer_uav_to_target_m"] for c in before]),
-            "farther_uav_to_target_m": _quantiles([c["farther_uav_to_target_m"]
-                                                   for c in before]),
-            "share_both_inside_capture_at_collision": float(np.mean(
-                [c["both_inside_capture_at_collision"] for c in before])),
-            "share_either_inside_capture_in_last_second": float(np.mean(
-                [c["either_inside_capture_in_last_second"] for c in before])),
-            "separation_1s_before_m": _quantiles([c["separation_1s_before_m"] for c in before]),
-            "steps_within_d_min_before": _quantiles([c["steps_within_d_min_before"]
-                                                     for c in before]),
+            "nearer_uav_to_target_m": _quantiles(at_collision.min(-1)),
+            "farther_uav_to_target_m": _quantiles(at_collision.max(-1)),
+            "share_both_inside_capture_at_collision": float(
+                (at_collision <= capture).all(-1).mean()),
+            "share_either_inside_capture_in_last_second": float(
+                ((inside[:, collided].any(-1)) & in_window).any(0).mean()),
+            "separation_1s_before_m": _quantiles(separation[first, collided]),
+            "steps_within_d_min_before": _quantiles((close[:, collided] & in_window).sum(0)),
         }
     return out
 
@@ -143,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--db", required=True, help="database URL or SQLite path")
     parser.add_argument("--runs", nargs="+", required=True, help="run ids (done, with a policy)")
     parser.add_argument("--instances", type=int, default=128, help="episodes per scenario")
-    parser.add_argument("--scenarios", nargs="+", default=["random", "blocking", "gate"])
+    parser.add_argument("--scenarios", nargs="+", default=list(VALIDATION_SCENARIOS))
     parser.add_argument("--out", type=Path, help="write the numbers as JSON here")
     args = parser.parse_args(argv)
     database = open_database(args.db, upgrade=False, must_exist=True)
