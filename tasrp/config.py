@@ -184,7 +184,7 @@ class RunConfig:
         return _jsonable(dataclasses.asdict(self))
 
     def canonical_json(self) -> str:
-        return json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        return _canonical(self.to_dict())
 
     def config_hash(self) -> str:
         """sha256 of the canonical JSON: the run's identity in the database."""
@@ -300,10 +300,31 @@ def config_from_dict(data: dict[str, Any]) -> RunConfig:
     return make_run_config(data["algorithm"], scenario, noise, data["seed"], **sections)
 
 
-def config_from_json(text: str) -> RunConfig:
-    """Rebuild a RunConfig from its canonical JSON; the hash must round-trip."""
-    config = config_from_dict(json.loads(text))
-    if config.canonical_json() != text:
+# Fields added after runs were recorded, each with the value that does what those runs did:
+# a recorded config without one is read with that value (`config_from_json(recorded=True)`).
+FIELDS_ADDED_AS_BEFORE: dict[tuple[str, str], Any] = {
+    ("env", "failure_forfeits_progress"): False,
+    ("train", "actor_agent_id"): False,
+}
+
+
+def _canonical(data: dict[str, Any]) -> str:
+    return json.dumps(data, sort_keys=True, separators=(",", ":"))
+
+
+def config_from_json(text: str, *, recorded: bool = False) -> RunConfig:
+    """Rebuild a RunConfig from its canonical JSON; the hash must round-trip. With
+    `recorded` (reading a finished run, not training one) the JSON may also lack fields of
+    FIELDS_ADDED_AS_BEFORE that hold their listed value; the config then has them, so its
+    hash is not the stored one."""
+    data = json.loads(text)
+    config = config_from_dict(data)
+    expected = config.to_dict()
+    if recorded:
+        for (section, name), value in FIELDS_ADDED_AS_BEFORE.items():
+            if name not in data[section] and expected[section][name] == value:
+                del expected[section][name]
+    if _canonical(expected) != text:
         raise ValueError(
             "stored config JSON does not round-trip through this version of RunConfig "
             "(fields were added, removed or renamed since it was queued)"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 from entrypoint import ROOT, SMOKE_GRID
 
@@ -70,6 +72,26 @@ def test_config_json_from_another_schema_is_refused():
     text = expand(parse_spec(GOOD))[0].config.canonical_json()
     with pytest.raises(Exception, match="lr"):
         config_from_json(text.replace('"learning_rate"', '"lr"'))
+
+
+def test_a_recorded_config_from_before_the_added_fields_is_read_with_their_old_values():
+    config = expand(parse_spec(GOOD))[0].config
+    data = json.loads(config.canonical_json())
+    del data["env"]["failure_forfeits_progress"], data["train"]["actor_agent_id"]
+    older = json.dumps(data, sort_keys=True, separators=(",", ":"))
+    # Training refuses it (its identity would change); reading a finished run does not.
+    with pytest.raises(ValueError, match="round-trip"):
+        config_from_json(older)
+    assert config_from_json(older, recorded=True) == config
+    # Only the listed fields may be absent, and only at their listed value.
+    del data["train"]["value_coef"]
+    with pytest.raises(ValueError, match="round-trip"):
+        config_from_json(json.dumps(data, sort_keys=True, separators=(",", ":")), recorded=True)
+    switched = json.loads(make_run_config("mappo", env={"failure_forfeits_progress": True})
+                          .canonical_json())  # fmt: skip
+    del switched["train"]["actor_agent_id"]
+    assert config_from_json(json.dumps(switched, sort_keys=True, separators=(",", ":")),
+                            recorded=True).env.failure_forfeits_progress  # fmt: skip
 
 
 @pytest.mark.parametrize(

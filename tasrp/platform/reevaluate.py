@@ -102,7 +102,8 @@ def find_policy(db: Database, run_ref: str, artifact_root: Path) -> StoredPolicy
         | {metric: e[metric] for metric in METRICS}
         for e in record["evaluations"]
     }
-    return StoredPolicy(run_id, config_hash, config_from_json(config_json), path, recorded)
+    config = config_from_json(config_json, recorded=True)
+    return StoredPolicy(run_id, config_hash, config, path, recorded)
 
 
 def evaluation_protocol(
