@@ -76,7 +76,7 @@ class TrainConfig:
     max_log_std: float = -0.1  # std <= e^-0.1 = 0.905 < 1, the half-width of the action range
     # The actor shared by both agents (MAPPO, the TASRP family) also reads the agent's one-hot
     # id, so that the two can act differently in the same situation (docs/training.md).
-    actor_agent_id: bool = False
+    actor_agent_id: bool = True
 
     @property
     def steps_per_iteration(self) -> int:
@@ -315,15 +315,17 @@ def _canonical(data: dict[str, Any]) -> str:
 def config_from_json(text: str, *, recorded: bool = False) -> RunConfig:
     """Rebuild a RunConfig from its canonical JSON; the hash must round-trip. With
     `recorded` (reading a finished run, not training one) the JSON may also lack fields of
-    FIELDS_ADDED_AS_BEFORE that hold their listed value; the config then has them, so its
-    hash is not the stored one."""
+    FIELDS_ADDED_AS_BEFORE: they are read at their listed value, whatever today's default,
+    so the config does what the run did (its hash is then not the stored one)."""
     data = json.loads(text)
-    config = config_from_dict(data)
+    absent = [key for key in FIELDS_ADDED_AS_BEFORE if recorded and key[1] not in data[key[0]]]
+    filled = {name: dict(part) if isinstance(part, dict) else part for name, part in data.items()}
+    for section, name in absent:
+        filled[section][name] = FIELDS_ADDED_AS_BEFORE[(section, name)]
+    config = config_from_dict(filled)
     expected = config.to_dict()
-    if recorded:
-        for (section, name), value in FIELDS_ADDED_AS_BEFORE.items():
-            if name not in data[section] and expected[section][name] == value:
-                del expected[section][name]
+    for section, name in absent:
+        del expected[section][name]
     if _canonical(expected) != text:
         raise ValueError(
             "stored config JSON does not round-trip through this version of RunConfig "

@@ -48,8 +48,8 @@ def test_the_shared_actor_tells_the_agents_apart_only_with_the_id(algorithm):
 
 def test_the_id_switch_is_part_of_the_identity_and_type_checked():
     plain = make_run_config("mappo")
-    assert not plain.train.actor_agent_id
-    assert make_run_config("mappo", train={"actor_agent_id": True}).config_hash() != (
+    assert plain.train.actor_agent_id  # the default since the second calibration
+    assert make_run_config("mappo", train={"actor_agent_id": False}).config_hash() != (
         plain.config_hash()
     )
     with pytest.raises(ConfigError, match="train.actor_agent_id"):

@@ -75,7 +75,7 @@ def test_config_json_from_another_schema_is_refused():
 
 
 def test_a_recorded_config_from_before_the_added_fields_is_read_with_their_old_values():
-    config = expand(parse_spec(GOOD))[0].config
+    config = make_run_config("mappo", train={"actor_agent_id": False})  # as recorded runs did
     data = json.loads(config.canonical_json())
     del data["env"]["failure_forfeits_progress"], data["train"]["actor_agent_id"]
     older = json.dumps(data, sort_keys=True, separators=(",", ":"))
@@ -87,11 +87,14 @@ def test_a_recorded_config_from_before_the_added_fields_is_read_with_their_old_v
     del data["train"]["value_coef"]
     with pytest.raises(ValueError, match="round-trip"):
         config_from_json(json.dumps(data, sort_keys=True, separators=(",", ":")), recorded=True)
-    switched = json.loads(make_run_config("mappo", env={"failure_forfeits_progress": True})
-                          .canonical_json())  # fmt: skip
+    switched = json.loads(make_run_config("mappo", env={"failure_forfeits_progress": True},
+                                          train={"actor_agent_id": False}).canonical_json())
     del switched["train"]["actor_agent_id"]
     assert config_from_json(json.dumps(switched, sort_keys=True, separators=(",", ":")),
                             recorded=True).env.failure_forfeits_progress  # fmt: skip
+    # A recorded run without the field is read as it ran, not with today's default (id on).
+    assert make_run_config("mappo").train.actor_agent_id
+    assert not config_from_json(older, recorded=True).train.actor_agent_id
 
 
 @pytest.mark.parametrize(

@@ -8,6 +8,10 @@
 # collision share (5 episodes) and rate differences of a few hundredths.
 name: calibration-fidelity
 description: Issue 30 calibration, five algorithms, 5e7 transitions, validation protocol
+# It ran before the shared actor read the agent id (the default since the second calibration).
+base:
+  train:
+    actor_agent_id: false
 grid:
   algorithm: [mappo, happo, hatrpo, macpo, tasrp]
   scenario: [mixed]

@@ -8,6 +8,8 @@ description: TASRP with the progress forfeit only
 base:
   env:
     failure_forfeits_progress: true
+  train:
+    actor_agent_id: false  # as it ran (the id became the default afterwards)
 grid:
   algorithm: [tasrp]
   scenario: [mixed]
