@@ -128,11 +128,13 @@ def test_a_batch_member_trains_as_the_same_run_alone(trainer, batch_run):
         assert int(alone.iteration) == ITERATIONS
         assert_close_trees(members[index], alone, f"member {index} ({config.algorithm})")
         mine = trainer.member_metrics(metrics, index, config)
+        # The loss is a mean of terms of order 1 (standardised advantages times ratios near 1)
+        # that nearly cancel (|loss| ~ 1e-4), so its rounding is absolute, on their scale.
         np.testing.assert_allclose(
             mine["learner"]["actor_loss"],
             trainer.member_metrics(alone_metrics, 0, config)["learner"]["actor_loss"],
             rtol=1e-4,
-            atol=1e-6,
+            atol=1e-5,
         )
     # The noise member starts from the seed member's layouts (same key) with noisy
     # observations of them.

@@ -16,6 +16,7 @@ from planted_episodes import planted_episodes
 from tasrp.algos import build_algorithm, observation_geometry
 from tasrp.algos.base import Batch
 from tasrp.algos.distributions import log_prob, sample
+from tasrp.algos.networks import actor_input
 from tasrp.algos.tasrp import (
     TasrpActor,
     fused_mean,
@@ -138,6 +139,11 @@ def small_config(name):
     return make_run_config(name, train={"hidden_sizes": [16, 16]})
 
 
+def with_id(obs):
+    """The actor's input under the default `train.actor_agent_id`: `[..., A, O + A]`."""
+    return actor_input(obs, make_run_config("tasrp").train.actor_agent_id)
+
+
 def scenes_batch():
     """[5, 2, 55]: five scenes for agent 0 and 1 at different risks."""
     rows = [
@@ -156,7 +162,7 @@ def test_policy_residual_moves_only_roll_and_pitch_by_alpha():
     params = loud_params(algorithm)
     obs = scenes_batch()
     out = algorithm.policy(params, obs, obs)
-    heads = TasrpActor((16, 16), -0.7, DELTA_MAX, -20.0, -0.1).apply(params, obs)
+    heads = TasrpActor((16, 16), -0.7, DELTA_MAX, -20.0, -0.1).apply(params, with_id(obs))
     mean, tracking = np.asarray(out.mean), np.asarray(heads.tracking)
     np.testing.assert_array_equal(mean[..., 0], tracking[..., 0])  # thrust untouched
     np.testing.assert_array_equal(mean[..., 3], tracking[..., 3])  # yaw untouched
@@ -370,7 +376,7 @@ def test_no_teacher_removes_exactly_the_auxiliary_loss():
     full_loss, full_metrics = loss_of("tasrp", params, batch)
     loss, metrics = loss_of("tasrp-no-teacher", params, batch)
     actor = TasrpActor((16, 16), -0.7, DELTA_MAX, -20.0, -0.1)
-    residual = actor.apply(params, batch.obs_norm).residual
+    residual = actor.apply(params, with_id(batch.obs_norm)).residual
     aux = 0.30 * np.mean(np.sum((np.asarray(residual) - teacher(batch.obs)) ** 2, axis=-1))
     assert float(full_metrics["aux_loss"]) == pytest.approx(aux, rel=1e-5)
     assert float(full_loss - loss) == pytest.approx(aux, rel=1e-4)
@@ -382,7 +388,7 @@ def test_no_gate_sets_the_risk_to_one_and_nothing_else():
     params = loud_params(build_algorithm(small_config("tasrp")))
     obs = scenes_batch()
     out = build_algorithm(small_config("tasrp-no-gate")).policy(params, obs, obs)
-    heads = TasrpActor((16, 16), -0.7, DELTA_MAX, -20.0, -0.1).apply(params, obs)
+    heads = TasrpActor((16, 16), -0.7, DELTA_MAX, -20.0, -0.1).apply(params, with_id(obs))
     expected, alpha = fused_mean(heads.tracking, heads.residual, heads.gate, 1.0, 1.0)
     np.testing.assert_array_equal(np.asarray(out.mean), np.asarray(expected))
     np.testing.assert_array_equal(np.asarray(out.extras["alpha"]), np.asarray(heads.gate))
@@ -395,7 +401,8 @@ def test_no_residual_means_the_tracking_head_and_no_gradient_to_the_residual_hea
     params = loud_params(algorithm)
     obs = scenes_batch()
     out = algorithm.policy(params, obs, obs)
-    tracking = TasrpActor((16, 16), -0.7, DELTA_MAX, -20.0, -0.1).apply(params, obs).tracking
+    actor = TasrpActor((16, 16), -0.7, DELTA_MAX, -20.0, -0.1)
+    tracking = actor.apply(params, with_id(obs)).tracking
     np.testing.assert_array_equal(np.asarray(out.mean), np.asarray(tracking))
     full = build_algorithm(small_config("tasrp")).policy(params, obs, obs)
     assert np.abs(np.asarray(full.mean) - np.asarray(tracking)).max() > 1e-3
