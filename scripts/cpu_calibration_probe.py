@@ -1,5 +1,6 @@
 """A small CPU stand-in for a calibration run: train one algorithm with or without the second
-calibration's switches, then describe how its final policy fails (`failure_anatomy`).
+calibration's switches (or another per-step cost weight), then describe how its final policy
+fails (`failure_anatomy`).
 
 Not a calibration (issue 30's is on the GPU at 5e7 transitions and 1,024 envs): a probe of
 whether a switch moves the failure mechanisms the first calibration showed, at a budget this
@@ -28,6 +29,7 @@ from tasrp.config import (
     ConfigError,
     make_run_config,
 )
+from tasrp.env.params import EnvParams
 from tasrp.training.train import Trainer, seed_key
 
 CHUNK = 50  # iterations per jitted chunk
@@ -42,13 +44,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--forfeit", action="store_true", help="env.failure_forfeits_progress")
     parser.add_argument("--agent-id", action="store_true", help="train.actor_agent_id")
+    parser.add_argument("--cost-shaping-weight", type=float,
+                        default=EnvParams().cost_shaping_weight,
+                        help="env.cost_shaping_weight (w of the per-step cost)")
     parser.add_argument("--out", type=Path, help="write the numbers as JSON here")
     args = parser.parse_args(argv)
     try:
         config = make_run_config(
             args.algorithm,
             seed=args.seed,
-            env={"failure_forfeits_progress": args.forfeit},
+            env={"failure_forfeits_progress": args.forfeit,
+                 "cost_shaping_weight": args.cost_shaping_weight},
             train={"num_envs": args.envs, "total_env_steps": int(args.steps),
                    "actor_agent_id": args.agent_id},
             eval={"protocol": VALIDATION_PROTOCOL, "rounds": 1, "instances": args.instances,
