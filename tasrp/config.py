@@ -318,11 +318,10 @@ def config_from_json(text: str, *, recorded: bool = False) -> RunConfig:
     FIELDS_ADDED_AS_BEFORE: they are read at their listed value, whatever today's default,
     so the config does what the run did (its hash is then not the stored one)."""
     data = json.loads(text)
-    absent = [key for key in FIELDS_ADDED_AS_BEFORE if recorded and key[1] not in data[key[0]]]
-    filled = {name: dict(part) if isinstance(part, dict) else part for name, part in data.items()}
+    absent = [(s, n) for s, n in FIELDS_ADDED_AS_BEFORE if n not in data[s]] if recorded else []
     for section, name in absent:
-        filled[section][name] = FIELDS_ADDED_AS_BEFORE[(section, name)]
-    config = config_from_dict(filled)
+        data[section][name] = FIELDS_ADDED_AS_BEFORE[(section, name)]
+    config = config_from_dict(data)
     expected = config.to_dict()
     for section, name in absent:
         del expected[section][name]

@@ -74,11 +74,16 @@ def test_config_json_from_another_schema_is_refused():
         config_from_json(text.replace('"learning_rate"', '"lr"'))
 
 
+def canonical(data: dict) -> str:
+    """A config dict as RunConfig.canonical_json writes it."""
+    return json.dumps(data, sort_keys=True, separators=(",", ":"))
+
+
 def test_a_recorded_config_from_before_the_added_fields_is_read_with_their_old_values():
     config = make_run_config("mappo", train={"actor_agent_id": False})  # as recorded runs did
     data = json.loads(config.canonical_json())
     del data["env"]["failure_forfeits_progress"], data["train"]["actor_agent_id"]
-    older = json.dumps(data, sort_keys=True, separators=(",", ":"))
+    older = canonical(data)
     # Training refuses it (its identity would change); reading a finished run does not.
     with pytest.raises(ValueError, match="round-trip"):
         config_from_json(older)
@@ -86,12 +91,11 @@ def test_a_recorded_config_from_before_the_added_fields_is_read_with_their_old_v
     # Only the listed fields may be absent, and only at their listed value.
     del data["train"]["value_coef"]
     with pytest.raises(ValueError, match="round-trip"):
-        config_from_json(json.dumps(data, sort_keys=True, separators=(",", ":")), recorded=True)
+        config_from_json(canonical(data), recorded=True)
     switched = json.loads(make_run_config("mappo", env={"failure_forfeits_progress": True},
                                           train={"actor_agent_id": False}).canonical_json())
     del switched["train"]["actor_agent_id"]
-    assert config_from_json(json.dumps(switched, sort_keys=True, separators=(",", ":")),
-                            recorded=True).env.failure_forfeits_progress  # fmt: skip
+    assert config_from_json(canonical(switched), recorded=True).env.failure_forfeits_progress
     # A recorded run without the field is read as it ran, not with today's default (id on).
     assert make_run_config("mappo").train.actor_agent_id
     assert not config_from_json(older, recorded=True).train.actor_agent_id
