@@ -88,7 +88,7 @@ def test_a_recorded_config_from_before_the_added_fields_is_read_with_their_old_v
     with pytest.raises(ValueError, match="round-trip"):
         config_from_json(older)
     assert config_from_json(older, recorded=True) == config
-    # Only the listed fields may be absent, and only at their listed value.
+    # Only the listed fields may be absent.
     del data["train"]["value_coef"]
     with pytest.raises(ValueError, match="round-trip"):
         config_from_json(canonical(data), recorded=True)
