@@ -44,6 +44,9 @@ if [ "$(cat "$WORK/state-name" 2>/dev/null)" != "$STATE_NAME" ]; then
   echo "$STATE_NAME" > "$WORK/state-name"
 fi
 started=$(date +%s)
+# Worker logs written before this mark are an earlier command's (a warm machine keeps the
+# work folder), already returned with that command's log.
+touch "$WORK/slice-started"
 # SIGINT makes `tasrp run` send SIGTERM to its workers and wait for their checkpoints.
 # Two files per grid come back (the device returns at most 8): the state, and one log with
 # the run summary, the run list and the workers' logs.
@@ -54,5 +57,5 @@ timeout -s INT -k 150 "$BUDGET" python3 -m tasrp.cli run "$GRID" --db "$WORK/tas
 echo "tasrp run: exit $? after $(( $(date +%s) - started )) s" | tee -a "$LOG"
 python3 -m tasrp.cli runs list --db "$WORK/tasrp.db" --experiment "$NAME" --json >> "$LOG"
 python3 scripts/device_state.py pack "$WORK" "$OUT/state-$STATE_NAME.tar.gz"
-cat "$WORK/logs/$NAME"/*.log >> "$LOG" 2>/dev/null
+find "$WORK/logs/$NAME" -name '*.log' -newer "$WORK/slice-started" -exec cat {} + >> "$LOG" 2>/dev/null
 tail -n 20 "$LOG"

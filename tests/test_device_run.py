@@ -81,8 +81,13 @@ def test_a_grid_of_the_state_already_in_the_work_folder_continues_it(smoke_run, 
     work = tmp_path / "work"
     done = _finished_smoke_state(smoke_run, work)  # an earlier grid of state "paper" left it
     _leave_another_run(work, marker="paper")
+    earlier_log = work / "logs" / "smoke" / "host-1-w0.log"  # a warm machine's last command
+    earlier_log.parent.mkdir(parents=True)
+    earlier_log.write_text("run 1 mappo: training 50 % (the earlier command)\n")
+    os.utime(earlier_log, (1.0e9, 1.0e9))
     names, rows, log = _slice(tmp_path, work, "3", "paper")
     assert names[0] == "state-paper.tar.gz"
     assert f"checkpoints/{OTHER}/latest.msgpack" in names  # kept, though none was carried
     assert rows == {h: "done" for h in done}
     assert "tasrp run: exit 0" in log
+    assert "the earlier command" not in log  # it came back with that command's log
