@@ -20,6 +20,7 @@ import argparse
 import dataclasses
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -36,11 +37,19 @@ from tasrp.training.train import load_policy_file, make_policy_apply
 LOOKBACK_S = 1.0  # the window before an inter-UAV collision that is described
 
 
-def record_episodes(config: RunConfig, policy: Any, scenario: str) -> dict[str, np.ndarray]:
+def record_episodes(
+    config: RunConfig,
+    policy: Any,
+    scenario: str,
+    apply: Callable[[Any, jax.Array], jax.Array] | None = None,
+) -> dict[str, np.ndarray]:
     """Every step of `config.eval`'s episodes of one scenario, without auto-reset:
     uav `[T, B, 2, 3]`, target `[T, B, 3]` (after each action) and the step's flags
-    `[T, B]` (done, crash_obstacle, crash_boundary, collision_uav), T = episode_actions."""
-    apply = make_policy_apply(config)
+    `[T, B]` (done, crash_obstacle, crash_boundary, collision_uav), T = episode_actions.
+
+    `apply(policy, obs [B, 2, O]) -> actions [B, 2, 4]` defaults to the run's trained
+    policy (`make_policy_apply`); a scripted controller passes its own."""
+    apply = make_policy_apply(config) if apply is None else apply
     initial = ScenarioEvaluator(config, apply).initial_states(scenario)
     env = PursuitEnv(config.env.replace(scenario="mixed"))
     transition = jax.vmap(env.transition)
