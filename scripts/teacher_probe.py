@@ -14,7 +14,8 @@ variants fly the same validation episodes:
   acceleration instead (`--accel` m/s^2 at the teacher's full magnitude): not the paper's
   design, a check of the teacher's geometry apart from where the residual acts.
 
-    JAX_PLATFORMS=cpu python scripts/teacher_probe.py --instances 256 --out /tmp/teacher.json
+    JAX_PLATFORMS=cpu python scripts/teacher_probe.py --instances 256 --speed 1.5 \
+        --out /tmp/teacher.json    # docs/training.md's table
 
 Prints one line per variant and scenario (`failure_anatomy.describe`'s numbers, in short);
 `--out` writes them all as JSON. Nothing is written to a database.
