@@ -2,13 +2,16 @@
 # After a `scripts/device_run.sh` command: keep its state for the next command in
 # .device_state/<name>/ (tracked by git, so it travels with the tree and, once committed
 # before the session ends, outlives this checkout), merge its finished runs into
-# registry/results.db, and rebuild reports/ and registry/baselines/paper.json from it.
+# registry/results.db, drop the merged runs' files from the state, and rebuild reports/ and
+# registry/baselines/paper.json from it.
 #   bash scripts/device_collect.sh <files_at of the device reply>
 set -euo pipefail
 cd "$(dirname "$0")/.."
 FILES=${1:?the folder the device reply names as files_at}
 TASRP=${TASRP:-.venv/bin/tasrp}
 PYTHON=${PYTHON:-.venv/bin/python}
+# The device call went from the light view; merging and reporting need the whole tree.
+"$PYTHON" scripts/device_tree.py full
 # A state comes whole (state-<name>.tar.gz) or, when larger than one returned file may be,
 # in parts (state-<name>.tar.gz.part00, ...; scripts/device_state.py joins them).
 shopt -s nullglob
@@ -21,18 +24,11 @@ for first in "$FILES"/state-*.tar.gz "$FILES"/state-*.tar.gz.part00; do
   "$TASRP" db merge "$work/tasrp.db" --into registry/results.db \
     --source-checkpoints "$work/checkpoints" --artifacts registry/artifacts
   rm -rf "$work"
-  # The next slice carries the wheels and the tree (tracked and new files, this state among
-  # them), 64 MiB in all.
-  wheels=$(du -cb .whl | tail -n 1 | cut -f1)
-  tree=$(git ls-files -z --cached --others --exclude-standard \
-    | du -cb --files0-from=- | tail -n 1 | cut -f1)
-  carry=$(( wheels + tree ))
-  echo "next slice of $name carries about $(( carry / 2**20 )) MiB" \
-    "(.whl and the tree with .device_state/$name) of 64 MiB"
-  if (( carry > 64 * 2**20 )); then
-    echo "warning: that is over the device's 64 MiB carry limit: run fewer groups in flight" >&2
-  fi
+  # The merged runs' files are in registry/artifacts now: the next slice need not carry them.
+  "$PYTHON" scripts/device_state.py prune ".device_state/$name/state.tar.gz" registry/results.db
 done
+# The next slice carries the wheels and the light view of the tree (the states among it).
+"$PYTHON" scripts/device_tree.py size
 # The committed reports and paper baseline follow the merged database (tests/test_registry.py
 # checks both): every paper grid with a done run is reported and gated (`runs list` prints
 # nothing for a grid the database does not know yet).

@@ -5,6 +5,7 @@ checkpoints of unfinished runs, packed into one file under $OUT and carried into
     python scripts/device_state.py pack /tmp/tasrp-work $OUT/state-paper.tar.gz
     python scripts/device_state.py join <files_at>/state-paper.tar.gz \
         .device_state/paper/state.tar.gz
+    python scripts/device_state.py prune .device_state/paper/state.tar.gz registry/results.db
 
 The work folder has the same path in every command, so the artifact paths the workers
 recorded stay valid. Packing keeps the database (with its WAL folded in), the
@@ -17,6 +18,11 @@ sizes behind that choice (docs/BENCHMARKS.md "checkpoint_size_cpu", paper config
 envs): a TASRP run's checkpoint packs to 4.14 MB, 1.40 MB of it the env state, so without it
 14 runs in flight fit the 39.6 MB the carry leaves beside the (trimmed) wheels and the tree
 instead of 9; the rest (parameters and Adam moments, 2.74 MB) is incompressible floats.
+Once merged (scripts/device_collect.sh), `prune` drops the files of the runs that are done in
+the database merged into: they are in registry/artifacts now, and a state shared by grids
+(`paper`) would otherwise carry every finished run's policy and trajectories to the device
+again in every command. The runs' rows stay in the work database; `tasrp db merge` leaves a
+run without its files alone when it is done in the target, and refuses it anywhere else.
 An archive larger than PART_BYTES (the device returns at most 16 MiB per file) is written
 as `<archive>.part00`, `.part01`, ... instead, and `join` puts the parts back together here.
 """
@@ -26,6 +32,7 @@ from __future__ import annotations
 import argparse
 import sqlite3
 import tarfile
+import tempfile
 from pathlib import Path
 
 DB_NAME = "tasrp.db"
@@ -36,11 +43,25 @@ PART_BYTES = 15 * 2**20  # under the 16 MiB the device returns per file
 RETURN_BYTES = 64 * 2**20  # what the device returns in all
 
 
+DONE_RUNS = "SELECT config_hash FROM runs WHERE status = 'done'"
+
+
 def done_hashes(db_path: Path) -> set[str]:
+    """The done runs of a work database, its WAL folded in first (it is packed next)."""
     with sqlite3.connect(db_path) as connection:
         connection.execute("PRAGMA wal_checkpoint(TRUNCATE)")
-        rows = connection.execute("SELECT config_hash FROM runs WHERE status = 'done'")
-        return {row[0] for row in rows}
+        return {row[0] for row in connection.execute(DONE_RUNS)}
+
+
+def merged_hashes(db_path: Path) -> set[str]:
+    """The done runs of a database that states are merged into, opened read-only."""
+    if not db_path.is_file():
+        raise SystemExit(f"no database at {db_path}")
+    connection = sqlite3.connect(f"{db_path.resolve().as_uri()}?mode=ro", uri=True)
+    try:
+        return {row[0] for row in connection.execute(DONE_RUNS)}
+    finally:
+        connection.close()
 
 
 def pack(work: Path, archive: Path, part_bytes: int = PART_BYTES) -> list[str]:
@@ -103,6 +124,27 @@ def join(archive: Path, destination: Path) -> int:
     return destination.stat().st_size
 
 
+def prune(archive: Path, merged_db: Path) -> list[str]:
+    """Rewrite `archive` without the checkpoint files of its runs that are done both in it
+    and in `merged_db`; returns the names dropped. Unfinished runs keep their checkpoints."""
+    merged = merged_hashes(merged_db)
+    with tempfile.TemporaryDirectory() as scratch:
+        with tarfile.open(archive) as tar:
+            tar.extract(DB_NAME, scratch, filter="data")
+        done = done_hashes(Path(scratch) / DB_NAME) & merged
+    partial = archive.with_name(archive.name + ".partial")
+    dropped = []
+    with tarfile.open(archive) as source, tarfile.open(partial, "w:gz") as pruned:
+        for member in source.getmembers():
+            parts = Path(member.name).parts
+            if len(parts) == 3 and parts[0] == CHECKPOINTS and parts[1] in done:
+                dropped.append(member.name)
+            elif member.isfile():
+                pruned.addfile(member, source.extractfile(member))
+    partial.replace(archive)
+    return dropped
+
+
 def unpack(archive: Path, work: Path) -> list[str]:
     """Extract `archive` into `work` (only regular files with safe relative names)."""
     work.mkdir(parents=True, exist_ok=True)
@@ -120,6 +162,9 @@ def main() -> None:
     unpack_parser = sub.add_parser("unpack", help="archive -> work folder")
     unpack_parser.add_argument("archive", type=Path)
     unpack_parser.add_argument("work", type=Path)
+    prune_parser = sub.add_parser("prune", help="drop the files of runs done in a database")
+    prune_parser.add_argument("archive", type=Path)
+    prune_parser.add_argument("merged_db", type=Path)
     join_parser = sub.add_parser("join", help="archive or its parts -> one archive")
     join_parser.add_argument("archive", type=Path)
     join_parser.add_argument("destination", type=Path)
@@ -132,6 +177,12 @@ def main() -> None:
         if size > RETURN_BYTES:
             print(f"warning: {size:,} B is more than the device returns in all "
                   f"({RETURN_BYTES:,} B); this slice's state will not come back")
+    elif args.command == "prune":
+        before = args.archive.stat().st_size
+        dropped = prune(args.archive, args.merged_db)
+        runs = len({Path(name).parts[1] for name in dropped})
+        print(f"pruned {len(dropped)} files of {runs} merged run(s) from {args.archive} "
+              f"({before:,} -> {args.archive.stat().st_size:,} B)")
     elif args.command == "join":
         size = join(args.archive, args.destination)
         print(f"joined {args.archive} into {args.destination} ({size:,} B)")

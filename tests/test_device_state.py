@@ -83,3 +83,44 @@ def test_a_pack_keeps_what_resumes_a_run_and_drops_every_env_state(tmp_path):
         f"checkpoints/{'b' * 64}/trajectory-gate.npz",
         "tasrp.db",
     ]
+
+
+def test_prune_drops_only_the_files_of_runs_done_in_the_merged_database(tmp_path):
+    from tasrp.training.job import POLICY_NAME
+
+    work, checkpoint = _work(tmp_path)  # run a...: running in the state
+    for letter in "bc":  # done in the state; only b has been merged
+        finished = work / "checkpoints" / (letter * 64)
+        finished.mkdir()
+        (finished / POLICY_NAME).write_bytes(letter.encode())
+    with sqlite3.connect(work / "tasrp.db") as connection:
+        connection.executemany("INSERT INTO runs VALUES (?, 'done')", [("b" * 64,), ("c" * 64,)])
+    merged = tmp_path / "results.db"
+    with sqlite3.connect(merged) as connection:
+        connection.execute("CREATE TABLE runs (config_hash TEXT, status TEXT)")
+        # a is done there too (another state's run): the state's own running copy stays
+        connection.executemany("INSERT INTO runs VALUES (?, 'done')", [("a" * 64,), ("b" * 64,)])
+    archive = tmp_path / "state.tar.gz"
+    device_state.pack(work, archive)
+
+    dropped = device_state.prune(archive, merged)
+    assert dropped == [f"checkpoints/{'b' * 64}/{POLICY_NAME}"]
+    device_state.unpack(archive, tmp_path / "again")
+    again = tmp_path / "again"
+    assert (again / "checkpoints" / ("a" * 64) / "latest.msgpack").read_bytes() == checkpoint
+    assert (again / "checkpoints" / ("c" * 64) / POLICY_NAME).read_bytes() == b"c"
+    assert not (again / "checkpoints" / ("b" * 64)).exists()
+    with sqlite3.connect(again / "tasrp.db") as connection:  # the rows stay
+        assert connection.execute("SELECT count(*) FROM runs").fetchone() == (3,)
+    assert device_state.prune(archive, merged) == []  # pruning twice changes nothing
+
+
+def test_prune_names_a_missing_database(tmp_path):
+    work, _ = _work(tmp_path)
+    device_state.pack(work, tmp_path / "state.tar.gz")
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "scripts/device_state.py"), "prune",
+         str(tmp_path / "state.tar.gz"), str(tmp_path / "nowhere.db")],
+        capture_output=True, text=True, check=False,
+    )
+    assert done.returncode != 0 and "no database at" in done.stderr

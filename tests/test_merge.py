@@ -143,3 +143,33 @@ def test_device_state_round_trip_keeps_resumable_state_and_drops_final_states(so
     with sqlite3.connect(work / "tasrp.db") as connection:
         done = connection.execute("SELECT count(*) FROM runs WHERE status = 'done'").fetchone()
     assert done == (2,)
+
+
+def test_a_pruned_state_merges_again_where_its_runs_are_done_and_nowhere_else(source, tmp_path):
+    (source / "tasrp.db").write_bytes((source / "results.db").read_bytes())
+    archive = tmp_path / "state.tar.gz"
+    device_state.pack(source, archive)
+    project = tmp_path / "project"
+    (project / "registry").mkdir(parents=True)
+    first = tmp_path / "first"
+    device_state.unpack(archive, first)
+    args = ("db", "merge", str(first / "tasrp.db"), "--source-checkpoints",
+            str(first / "checkpoints"), "--artifacts", "registry/artifacts")
+    assert tasrp(*args, "--into", "registry/results.db", cwd=project).returncode == 0
+
+    dropped = device_state.prune(archive, project / "registry" / "results.db")
+    assert len(dropped) == 8  # both runs' policy and three trajectories
+    pruned = tmp_path / "pruned"
+    device_state.unpack(archive, pruned)
+    args = ("db", "merge", str(pruned / "tasrp.db"), "--source-checkpoints",
+            str(pruned / "checkpoints"), "--artifacts", "registry/artifacts")
+    again = tasrp(*args, "--into", "registry/results.db", cwd=project)
+    assert again.returncode == 0, again.stderr
+    assert "0 run(s) merged" in again.stdout and "2 already there" in again.stdout
+    elsewhere = tasrp(*args, "--into", "registry/other.db", cwd=project)
+    assert elsewhere.returncode == 1 and "is missing" in elsewhere.stderr
+    assert not (project / "registry" / "other.db").exists()
+    empty = tasrp("db", "upgrade", "--db", "registry/empty.db", cwd=project)
+    assert empty.returncode == 0, empty.stderr
+    into_empty = tasrp(*args, "--into", "registry/empty.db", cwd=project)
+    assert into_empty.returncode == 1 and "not done in" in into_empty.stderr

@@ -92,13 +92,15 @@ def db_merge(
 ) -> None:
     """Copy the finished runs of SOURCE, with their curves, evaluations, trajectories and
     policies, into --into (created if missing). Runs already done there are left alone, so
-    merging twice changes nothing. Artifact paths are stored relative to the current folder.
+    merging twice changes nothing, also from a source whose files of those runs were pruned
+    (scripts/device_state.py prune). Artifact paths are stored relative to the current folder.
     The whole source is checked first: on any problem nothing is written (exit 2 for a
     bad source or a conflict, 1 for an unreadable one).
 
     Example: tasrp db merge /tmp/session/tasrp.db --source-checkpoints /tmp/session/checkpoints
     """
     from tasrp.platform.merge import MergeError, MergeRefusedError, merge_into, read_source
+    from tasrp.store.database import database_url, sqlite_path
 
     def refuse(err: MergeError) -> NoReturn:
         fail(str(err), EXIT_BAD_INPUT if isinstance(err, MergeRefusedError) else EXIT_FAILED)
@@ -110,6 +112,10 @@ def db_merge(
         refuse(err)
     finally:
         source_db.close()
+    pruned = plan.first_missing()  # a run without its files merges only where it is done
+    target_file = sqlite_path(database_url(into))
+    if pruned is not None and target_file is not None and not target_file.exists():
+        refuse(MergeError(pruned))
     target_db = open_db(into, create=True, upgrade=True)  # created only once the source passed
     try:
         report = merge_into(plan, target_db, None if prefer is None else prefer.value)

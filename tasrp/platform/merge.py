@@ -11,7 +11,10 @@ most of each is env state): the policy file is what a merged run keeps to be re-
 
 A run is identified by its config hash. A done run already in the target is left alone, so
 merging the same source twice changes nothing; a target run that is not done (queued by a
-local `tasrp run`, say) is replaced by the source's finished one.
+local `tasrp run`, say) is replaced by the source's finished one. A source may lack the files
+of a run that is already done in the target (a device state pruned after it was merged,
+scripts/device_state.py `prune`): such a run is left alone as well; any other missing file
+refuses the merge before anything is written.
 
 Nothing is trusted from the source (docs/platform.md, "Failure modes"): every identity is
 checked (config hashes are 64 lowercase hex digits and the sha256 of their config JSON, ids
@@ -83,6 +86,7 @@ class SourceRun:
     attempts: list[dict[str, Any]]
     files: list[tuple[dict[str, Any], Path, Path]]  # artifact row, source, destination
     experiments: list[str]
+    missing: list[str] = field(default_factory=list)  # carried files absent from the source
 
     @property
     def config_hash(self) -> str:
@@ -97,6 +101,12 @@ class MergePlan:
     runs: list[SourceRun]
     not_done: int
     artifact_root: Path
+
+    def first_missing(self) -> str | None:
+        """The first carried file absent from the source, with its run; None when all are
+        there. Such a run merges only into a target where it is done already."""
+        pruned = (r for r in self.runs if r.missing)
+        return next((f"run {r.config_hash[:12]}: {r.missing[0]} is missing" for r in pruned), None)
 
 
 def _shown(value: Any) -> str:
@@ -142,7 +152,8 @@ def _carried_file(
 ) -> tuple[dict[str, Any], Path, Path]:
     """A carried file's row (`artifact`, without ids), where the worker left it
     (`source_checkpoints/<hash>/<name>`, wherever the source machine kept it) and where it
-    goes (`artifact_dir/<hash>/<name>`)."""
+    goes (`artifact_dir/<hash>/<name>`). The source file may be missing (`SourceRun.missing`);
+    one that exists must match its recorded sha256."""
     name = Path(str(artifact["path"])).name
     label = f"run {config_hash[:12]}"
     if name in ("", ".", ".."):
@@ -151,9 +162,7 @@ def _carried_file(
     destination = artifact_dir / config_hash / name
     if not _inside(destination, artifact_dir):  # e.g. a symlinked <hash> folder
         raise MergeRefusedError(f"{label}: {destination} resolves outside {artifact_dir}")
-    if not source.is_file():
-        raise MergeError(f"{label}: {artifact['kind']} file {source} is missing")
-    if file_sha256(source) != artifact["sha256"]:
+    if source.is_file() and file_sha256(source) != artifact["sha256"]:
         raise MergeError(f"{label}: {source} differs from its recorded sha256")
     return artifact, source, destination
 
@@ -206,7 +215,7 @@ def _read_source(
             raise MergeRefusedError(
                 f"source run {run_id}: artifact kinds {unknown} are not among {ARTIFACT_KINDS}"
             )
-        files = [
+        carried = [
             _carried_file(a, config_hash, source_checkpoints, artifact_dir)
             for a in artifacts
             if a["kind"] in CARRIED_KINDS
@@ -214,8 +223,9 @@ def _read_source(
         columns = {key: value for key, value in run.items() if key != "id"}
         plan.runs.append(
             SourceRun(
-                columns, rows["curves"], rows["evaluations"], rows["attempts"], files,
-                members.get(run_id, []),
+                columns, rows["curves"], rows["evaluations"], rows["attempts"],
+                [f for f in carried if f[1].is_file()], members.get(run_id, []),
+                [f"{f[0]['kind']} file {f[1]}" for f in carried if not f[1].is_file()],
             )
         )
     return plan
@@ -248,16 +258,21 @@ def _check_target(plan: MergePlan, target: Database, prefer: Prefer | None) -> d
                 )
         for run in plan.runs:
             existing = run_with_hash(session, run.config_hash)
-            if existing is None or existing["status"] != "done":
-                continue
-            if _target_metrics(session, existing["id"]) == _metrics(run.curves, run.evaluations):
-                continue
-            if prefer is None:
-                raise MergeRefusedError(
-                    f"run {run.config_hash[:12]} is done in both databases with different "
-                    "curves or evaluations: pass --prefer source or --prefer target"
+            done = existing is not None and existing["status"] == "done"
+            if done and _target_metrics(session, existing["id"]) != _metrics(
+                run.curves, run.evaluations
+            ):
+                if prefer is None:
+                    raise MergeRefusedError(
+                        f"run {run.config_hash[:12]} is done in both databases with different "
+                        "curves or evaluations: pass --prefer source or --prefer target"
+                    )
+                conflicts[run.config_hash] = prefer
+            if run.missing and (not done or conflicts.get(run.config_hash) == "source"):
+                raise MergeError(
+                    f"run {run.config_hash[:12]}: {run.missing[0]} is missing and the run is "
+                    f"not done in {target.url}"
                 )
-            conflicts[run.config_hash] = prefer
     return conflicts
 
 
