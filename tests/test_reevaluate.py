@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 from dbfixtures import claim_one, tiny_grid
-from entrypoint import TASRP, run_tasrp
+from entrypoint import ROOT, TASRP, run_tasrp
 
 from tasrp.contract import EvaluationRow, file_sha256
 from tasrp.platform.queue import complete_run, enqueue_grid
@@ -73,6 +73,34 @@ def test_the_runs_own_protocol_reproduces_its_recorded_rounds_and_writes_nothing
         assert mine == recorded[row["scenario"], row["round"]]  # exactly, on the CPU
         assert row["comparison"] == "equal"
         assert row["recorded"] == {m: mine[m] for m in METRICS}
+
+
+# A committed policy trained at the paper's budget on a GPU: MAPPO of
+# experiments/calibration/full-budget-mappo.yaml (H100; validation protocol). No paper-grid
+# run has a stored policy yet; once registry/results.db holds one, it takes this place.
+COMMITTED_DB, COMMITTED_RUN = ROOT / "registry" / "calibration.db", "24"
+# A re-evaluation on another device runs the same episodes with other float rounding, which
+# over up to 1,000 steps turns a few episodes' outcomes (5 of 512 measured: docs/evaluation.md
+# "Re-evaluation"): each rate within 10 episodes of the round's 512, collisions within 3.
+RATE_TOLERANCE, COLLISION_TOLERANCE = 10 / 512, 3
+
+
+@pytest.mark.slow
+@needs_console_script
+def test_a_committed_gpu_trained_policy_re_evaluated_on_the_cpu_gives_its_recorded_round():
+    before = COMMITTED_DB.read_bytes()
+    done = run_tasrp("evaluate", COMMITTED_RUN, "--db", str(COMMITTED_DB), "--rounds", "1",
+                     "--scenario", "random", "--json", cwd=ROOT, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert COMMITTED_DB.read_bytes() == before
+    [row] = json.loads(done.stdout)["rows"]
+    recorded = row["recorded"]
+    assert (row["scenario"], row["round"], row["instances"]) == ("random", 0, 512)
+    assert recorded is not None, row["comparison"]  # the same episodes as the recorded round
+    for metric in ("success_rate", "obstacle_crash_rate", "boundary_crash_rate"):
+        assert abs(row[metric] - recorded[metric]) <= RATE_TOLERANCE, (metric, row, recorded)
+    collisions = row["inter_uav_collisions"] - recorded["inter_uav_collisions"]
+    assert abs(collisions) <= COLLISION_TOLERANCE
 
 
 @pytest.mark.slow

@@ -52,6 +52,11 @@ PolicyApply = Callable[[Any, Array], Array]  # (params, obs [..., 2, 55]) -> mea
 # scenario indices 0-2 would do: "VAL" in ASCII).
 VALIDATION_STREAM = 0x56414C
 
+# On the CPU a rollout program covers at most this many episodes (SPEC section 9: jaxlib
+# 0.10.2 never returns from a while loop over 512 vmapped MJX envs, CPU idle, even with the
+# scheduler flag that fixes the training scan); the GPU runs a scenario's episodes at once.
+CPU_ROLLOUT_EPISODES = 256
+
 
 @dataclass(frozen=True)
 class EvaluationResult:
@@ -196,7 +201,7 @@ class ScenarioEvaluator:
         """Run a scenario's episodes: (EpisodeStats `[rounds, instances]` as numpy, the
         uncut path of round 0 instance 0, the initial states `[rounds * instances]`)."""
         initial = self.initial_states(scenario)
-        stats, path = jax.device_get(self._rollout(policy_params, initial))
+        stats, path = _in_pieces(self._rollout, policy_params, initial)
         return self._by_round(stats), path, initial
 
     def group_episodes(
@@ -207,7 +212,7 @@ class ScenarioEvaluator:
         member, initial states)."""
         initial = self.initial_states(scenario)
         program = _group_rollout_program(self._dynamics, self._policy_apply)
-        stats, path = jax.device_get(program(stacked_params, initial))
+        stats, path = _in_pieces(program, stacked_params, initial)
         per_member = [
             (
                 self._by_round(EpisodeStats(*(leaf[m] for leaf in stats))),
@@ -243,6 +248,31 @@ class ScenarioEvaluator:
         first = EpisodeStats(*(leaf[0, 0] for leaf in stats))
         obstacles = np.asarray(initial.info["obstacles"][0])
         return rows, _trajectory(scenario, first, path, obstacles, self.config)
+
+
+def _in_pieces(
+    program: Callable[..., Any], policy_params: Any, initial: Any
+) -> tuple[EpisodeStats, dict[str, np.ndarray]]:
+    """`program(policy_params, initial)` as numpy, on the CPU over consecutive pieces of at
+    most CPU_ROLLOUT_EPISODES of the states `[B]`: the statistics (leaves `[..., B]`)
+    concatenated in order, the path of the first piece's env 0 (env 0 of the whole).
+    Episodes are independent, so each keeps its outcome; sums over its steps may differ in
+    the last float bits, as a smaller batch's kernels sum in another order."""
+    episodes = initial.done.shape[0]
+    if jax.default_backend() != "cpu" or episodes <= CPU_ROLLOUT_EPISODES:
+        return jax.device_get(program(policy_params, initial))
+    pieces = [
+        jax.device_get(program(
+            policy_params,
+            jax.tree.map(lambda leaf, s=start: leaf[s:s + CPU_ROLLOUT_EPISODES], initial),
+        ))
+        for start in range(0, episodes, CPU_ROLLOUT_EPISODES)
+    ]
+    piece_stats = [piece[0] for piece in pieces]
+    stats = EpisodeStats(*(
+        np.concatenate(leaves, axis=-1) for leaves in zip(*piece_stats, strict=True)
+    ))
+    return stats, pieces[0][1]
 
 
 def _trajectory(
