@@ -7,6 +7,9 @@
 #
 #   device run, carrying .whl (the state in .device_state/ is tracked and travels with the tree):
 #     TASRP_COMMIT=<sha> bash scripts/gpu.sh bash scripts/device_run.sh experiments/paper-main.yaml 380 [WORKERS [BATCH [STATE]]]
+#   GRID may name several specs joined by commas (a.yaml,b.yaml): all are queued and trained
+#   together (`tasrp run a.yaml b.yaml`), so a batch may hold runs of both; the first names
+#   the log and the default state.
 #   then here:
 #     bash scripts/device_collect.sh <files_at>
 #
@@ -16,7 +19,7 @@
 # packing a 30 MB state took 11 s of a 395 s command whose `tasrp run` had 384 s.)
 set -uo pipefail
 cd "$(dirname "$0")/.."
-GRID=${1:?grid spec}
+IFS=, read -ra GRIDS <<< "${1:?grid spec(s)}"
 BUDGET=${2:?seconds}
 # Workers on the one GPU (default 1). More than one share it without preallocating
 # (tasrp.platform.executors.worker_environments): runs at 1,024 envs leave most of an H100 idle.
@@ -24,7 +27,8 @@ WORKERS=${3:-1}
 # Runs of one batch key trained as one vmapped program per worker (`tasrp run --batch`; see
 # docs/platform.md "Run batches"): default auto, as many as the GPU's free memory holds.
 BATCH=${4:-auto}
-NAME=$(python3 -c "import sys, yaml; print(yaml.safe_load(open(sys.argv[1]))['name'])" "$GRID")
+NAMES=$(python3 -c "import sys, yaml; print(*(yaml.safe_load(open(p))['name'] for p in sys.argv[1:]))" "${GRIDS[@]}")
+NAME=${NAMES%% *}
 # The state the grid resumes from and packs into (default: the grid's name). Grids that
 # share runs (paper-noise and paper-ablation hold paper-main's clean runs, by config hash)
 # share one state, so a run is trained once for all of them: `... 380 1 auto paper`.
@@ -51,11 +55,13 @@ touch "$WORK/slice-started"
 # Two files per grid come back (the device returns at most 8): the state, and one log with
 # the run summary, the run list and the workers' logs.
 LOG="$OUT/log-$NAME.txt"
-timeout -s INT -k 150 "$BUDGET" python3 -m tasrp.cli run "$GRID" --db "$WORK/tasrp.db" \
+timeout -s INT -k 150 "$BUDGET" python3 -m tasrp.cli run "${GRIDS[@]}" --db "$WORK/tasrp.db" \
   --checkpoints "$WORK/checkpoints" --log-dir "$WORK/logs/$NAME" --workers "$WORKERS" --batch "$BATCH" --json \
   > "$LOG"
 echo "tasrp run: exit $? after $(( $(date +%s) - started )) s" | tee -a "$LOG"
-python3 -m tasrp.cli runs list --db "$WORK/tasrp.db" --experiment "$NAME" --json >> "$LOG"
+for name in $NAMES; do
+  python3 -m tasrp.cli runs list --db "$WORK/tasrp.db" --experiment "$name" --json >> "$LOG"
+done
 python3 scripts/device_state.py pack "$WORK" "$OUT/state-$STATE_NAME.tar.gz"
 find "$WORK/logs/$NAME" -name '*.log' -newer "$WORK/slice-started" -exec cat {} + >> "$LOG" 2>/dev/null
 tail -n 20 "$LOG"

@@ -153,3 +153,29 @@ def test_queuing_the_same_grid_twice_through_the_cli_adds_nothing(queued_databas
     assert (report["added"], report["existing"], report["counts"]["queued"]) == (0, 2, 2)
     after = _tasrp("runs", "list", "--db", "results.db", "--json", cwd=folder)
     assert json.loads(after.stdout) == json.loads(before.stdout)
+
+
+def test_several_grids_are_queued_in_order_and_a_shared_run_counts_once(tmp_path):
+    """`tasrp run a.yaml b.yaml --queue-only`: grid b holds smoke's two cells and two more
+    seeds; the summary has one report a grid and the union's counts (4 runs, not 6); the same
+    grid twice is one line and exit 2, nothing written."""
+    (tmp_path / "smoke.yaml").write_text(SMOKE)
+    (tmp_path / "more.yaml").write_text(
+        SMOKE.replace("name: smoke", "name: more").replace("seed: [0]", "seed: [0, 1]")
+    )
+    done = _tasrp("run", "smoke.yaml", "more.yaml", "--db", "r.db", "--queue-only", "--json",
+                  cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    reports = {r["experiment"]: (r["cells"], r["added"], r["existing"])
+               for r in summary["experiments"]}
+    assert reports == {"smoke": (2, 2, 0), "more": (4, 2, 2)}
+    assert summary["counts"]["queued"] == 4
+    before = _fingerprint(tmp_path / "r.db")
+    twice = _tasrp("run", "more.yaml", "more.yaml", "--db", "r.db", "--queue-only",
+                   cwd=tmp_path)
+    assert twice.returncode == 2
+    assert twice.stderr.strip().splitlines() == [
+        "tasrp: two grids named 'more': give each grid once"
+    ]
+    assert _fingerprint(tmp_path / "r.db") == before

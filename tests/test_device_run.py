@@ -37,10 +37,12 @@ def _leave_another_run(work: Path, marker: str | None) -> None:
 
 
 def _slice(
-    tmp_path: Path, work: Path, batch: str, *state_name: str
+    tmp_path: Path, work: Path, batch: str, *state_name: str,
+    grid: str = str(SMOKE_GRID.relative_to(ROOT)),
 ) -> tuple[list[str], dict[str, str], str]:
-    """Run device_run.sh on the smoke grid with `batch` (its BATCH argument); (packed member
-    names, runs in the packed database by hash -> status, the log)."""
+    """Run device_run.sh on `grid` (default the smoke grid) with `batch` (its BATCH
+    argument); (packed member names, runs in the packed database by hash -> status, the
+    log)."""
     out = tmp_path / "out"
     out.mkdir()
     env = {
@@ -50,8 +52,7 @@ def _slice(
     }
     env.pop("TASRP_DB", None)
     completed = subprocess.run(
-        ["bash", str(ROOT / "scripts" / "device_run.sh"), str(SMOKE_GRID.relative_to(ROOT)),
-         "120", "1", batch, *state_name],
+        ["bash", str(ROOT / "scripts" / "device_run.sh"), grid, "120", "1", batch, *state_name],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
     )
     assert completed.returncode == 0, completed.stderr
@@ -91,3 +92,20 @@ def test_a_grid_of_the_state_already_in_the_work_folder_continues_it(smoke_run, 
     assert rows == {h: "done" for h in done}
     assert "tasrp run: exit 0" in log
     assert "the earlier command" not in log  # it came back with that command's log
+
+
+def test_several_grids_of_one_state_run_in_one_slice(smoke_run, tmp_path):
+    """`smoke.yaml,more.yaml`: more holds smoke's two cells under another name, so its runs
+    are smoke's finished ones (one config hash, one run): nothing trains, both grids' run
+    lists are in the one log, named after the first grid."""
+    state = tmp_path / "state" / "smoke"
+    done = _finished_smoke_state(smoke_run, tmp_path / "carried")
+    device_state.pack(tmp_path / "carried", state / "state.tar.gz")
+    more = tmp_path / "more.yaml"
+    more.write_text(SMOKE_GRID.read_text().replace("name: smoke", "name: more"))
+    names, rows, log = _slice(tmp_path, tmp_path / "work", "2",
+                              grid=f"{SMOKE_GRID.relative_to(ROOT)},{more}")
+    assert names[0] == "state-smoke.tar.gz"
+    assert rows == {h: "done" for h in done}
+    assert "tasrp run: exit 0" in log
+    assert '"experiment": "smoke"' in log and '"experiment": "more"' in log

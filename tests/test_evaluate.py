@@ -288,22 +288,23 @@ def test_trajectory_file_round_trip_without_pickle(evaluated, tmp_path):
 
 
 def test_cpu_pieces_give_every_episode_its_own_statistics(policy, evaluated, monkeypatch):
-    """On the CPU a scenario's 16 episodes run in pieces of 5, 5, 5 and 1 (the cap lowered
-    from 256): each episode's outcome, length and captures, in order, are those of the one
-    program over all 16, its return and cost and env 0's path equal up to the summation
-    order of a smaller batch, for a single policy and for a group of two."""
+    """On the CPU a scenario's 16 episodes run in two pieces of 8 (the cap lowered from 256;
+    one more compiled shape a program): each episode's outcome, length and captures, in
+    order, are those of the one program over all 16, its return and cost and env 0's path
+    equal up to the summation order of a smaller batch, for a single policy and for a group
+    of two."""
     params, apply = policy
     _, stats, path, _, _ = evaluated
     learner = build_algorithm(CONFIG).init(jax.random.PRNGKey(2), 55, 57 + 2)
     other = PolicyParams(learner.actor_params, init_normalizers(55, 57).obs)
     stacked = jax.tree.map(lambda *leaves: jnp.stack(leaves), params, other)
     whole_group, _ = ScenarioEvaluator(CONFIG, apply).group_episodes("gate", stacked, 2)
-    monkeypatch.setattr("tasrp.training.evaluate.CPU_ROLLOUT_EPISODES", 5)
+    monkeypatch.setattr("tasrp.training.evaluate.CPU_ROLLOUT_EPISODES", 8)
     pieced = ScenarioEvaluator(CONFIG, apply)
-    stats_5, path_5, _ = pieced.episodes("gate", params)
-    group_5, _ = pieced.group_episodes("gate", stacked, 2)
-    assert not np.all(stats.length == stats.length[0, 0])  # episodes that differ
-    for got, want in [((stats_5, path_5), (stats, path)), *zip(group_5, whole_group, strict=True)]:
+    stats_8, path_8, _ = pieced.episodes("gate", params)
+    group_8, _ = pieced.group_episodes("gate", stacked, 2)
+    assert not np.all(stats.length[0] == stats.length[1])  # the two pieces differ
+    for got, want in [((stats_8, path_8), (stats, path)), *zip(group_8, whole_group, strict=True)]:
         for name in EpisodeStats._fields:
             if name in ("return_", "cost"):
                 np.testing.assert_allclose(getattr(got[0], name), getattr(want[0], name),

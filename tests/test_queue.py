@@ -107,6 +107,20 @@ def test_claims_can_be_scoped_to_an_experiment_or_a_run(db):
     assert claim_one(db, "w", experiment=only_b) is None
 
 
+def test_claims_and_counts_can_span_several_experiments_a_shared_run_once(db):
+    """Grids a (seed 0), b (seeds 0, 1: its seed 0 is a's run 1) and c (seed 2): a scope of
+    a and b claims runs 1 and 2 as one batch, never c's run 3, and counts two runs."""
+    enqueue_grid(db, tiny_grid(name="a", seeds="[0]"))
+    enqueue_grid(db, tiny_grid(name="b", seeds="[0, 1]"))
+    enqueue_grid(db, tiny_grid(name="c", seeds="[2]"))
+    a_and_b = (experiment_id(db, "a"), experiment_id(db, "b"))
+    assert status_counts(db, a_and_b)["queued"] == 2
+    assert [lease.run_id for lease in claim_batch(db, "w", 5, experiment=a_and_b)] == [1, 2]
+    assert claim_batch(db, "w", 5, experiment=a_and_b) == []
+    assert status_counts(db, a_and_b)["running"] == 2
+    assert [lease.run_id for lease in claim_batch(db, "w", 5)] == [3]
+
+
 def test_heartbeat_extends_the_lease_on_the_database_clock(db):
     enqueue_grid(db, tiny_grid(seeds="[0]"))
     lease = claim_one(db, "w1", lease_seconds=30)

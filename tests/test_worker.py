@@ -243,7 +243,7 @@ def test_a_worker_with_nothing_to_do_leaves_at_once(db, db_target, tmp_path):
 
 def test_an_unknown_experiment_is_a_key_error(db, db_target, tmp_path):
     with pytest.raises(KeyError):
-        run_worker(_options(db_target, tmp_path, experiment="nope"), execute_batch=RETURNS)
+        run_worker(_options(db_target, tmp_path, experiments=("nope",)), execute_batch=RETURNS)
 
 
 def test_stop_signals_set_the_stop_flag():
@@ -521,7 +521,7 @@ def test_a_batch_that_raises_fails_every_member_and_a_lost_member_is_left(
             contexts[1].heartbeat()
         return [None, LeaseLost("taken")]
 
-    options = _options(db_target, tmp_path, batch=2, experiment="again", max_runs=2)
+    options = _options(db_target, tmp_path, batch=2, experiments=("again",), max_runs=2)
     summary = run_worker(options, execute_batch=loses_second)
     assert (summary.done, summary.lost) == ([3], [4])
     assert (_run(db, 4).status, _run(db, 4).worker_id) == ("running", "w-other")
@@ -536,7 +536,7 @@ def test_local_workers_are_started_with_the_batch_size(monkeypatch, tmp_path):
 
     monkeypatch.setattr("tasrp.platform.executors.subprocess.Popen", FakePopen)
     workers = start_local_workers(
-        "sqlite:///secret.db", 2, experiment="e", checkpoints=tmp_path, lease_seconds=30.0,
+        "sqlite:///secret.db", 2, experiments=["e"], checkpoints=tmp_path, lease_seconds=30.0,
         log_dir=tmp_path / "logs", gpus=[], batch=3,
     )
     for worker in workers:
@@ -544,6 +544,15 @@ def test_local_workers_are_started_with_the_batch_size(monkeypatch, tmp_path):
     assert [command[command.index("--batch") + 1] for command, _ in started] == ["3", "3"]
     assert [command[command.index("--device-workers") + 1] for command, _ in started] == ["2", "2"]
     assert all(env["TASRP_DB"] == "sqlite:///secret.db" for _, env in started)
+    started.clear()
+    for worker in start_local_workers(
+        "sqlite:///secret.db", 1, experiments=["e", "f"], checkpoints=tmp_path,
+        lease_seconds=30.0, log_dir=tmp_path / "logs", gpus=[],
+    ):
+        worker.close()
+    [(command, _)] = started
+    named = [command[i + 1] for i, arg in enumerate(command) if arg == "--experiment"]
+    assert named == ["e", "f"]
 
 
 def test_a_batch_below_one_is_refused_and_auto_is_one_on_the_cpu(db, db_target, tmp_path):

@@ -33,7 +33,15 @@ if TYPE_CHECKING:
 
 
 def run(
-    grid: Annotated[Path, typer.Argument(help="Grid spec (YAML), e.g. experiments/smoke.yaml.")],
+    grids: Annotated[
+        list[Path],
+        typer.Argument(
+            metavar="GRID...",
+            help="Grid spec (YAML), e.g. experiments/smoke.yaml. Several are queued in the "
+            "order given and their runs trained together, oldest first, a run that two grids "
+            "share once; batches then span the grids.",
+        ),
+    ],
     db: DbOption = "tasrp.db",
     workers: Annotated[
         int | None,
@@ -79,15 +87,23 @@ def run(
     Example: tasrp run experiments/smoke.yaml --workers 2
 
     Example: tasrp run experiments/paper-ablation.yaml --batch auto
+
+    Example: tasrp run experiments/paper-ablation.yaml experiments/paper-noise.yaml --batch 7
     """
     batch_size = parse_batch(batch)
     with stdout_to_stderr():
         from tasrp.platform.grid import MAX_CELLS, GridSpecError, load_grid
         from tasrp.platform.queue import enqueue_grid, experiment_id, status_counts
-    try:
-        spec = load_grid(grid, max_cells=max_cells or MAX_CELLS)
-    except GridSpecError as err:
-        fail(str(err), EXIT_BAD_INPUT)
+    specs = []
+    for grid in grids:
+        try:
+            specs.append(load_grid(grid, max_cells=max_cells or MAX_CELLS))
+        except GridSpecError as err:
+            fail(str(err), EXIT_BAD_INPUT)
+    names = [spec.name for spec in specs]
+    twice = next((name for i, name in enumerate(names) if name in names[:i]), None)
+    if twice is not None:
+        fail(f"two grids named {twice!r}: give each grid once", EXIT_BAD_INPUT)
     if not queue_only and executor is Executor.ray:
         from tasrp.platform.executors import ExecutorUnavailableError, import_ray
 
@@ -99,26 +115,33 @@ def run(
     from tasrp.store.database import database_url
 
     if isinstance(batch_size, int) and not queue_only and executor is Executor.local:
-        _check_batch_fits(spec, batch_size)
+        for spec in specs:
+            _check_batch_fits(spec, batch_size)
     database = open_db(db, create=True, upgrade=True)
-    report = enqueue_grid(database, spec, retry_failed=retry_failed)
-    summary: dict[str, Any] = {"database": database.url, **vars(report)}
+    reports = [enqueue_grid(database, spec, retry_failed=retry_failed) for spec in specs]
     if not as_json:
-        typer.echo(
-            f"{report.experiment}: {report.cells} cells, {report.added} queued now, "
-            f"{report.existing} already in {database.url}"
-            + (f", {report.requeued} failed runs queued again" if report.requeued else "")
-        )
+        for report in reports:
+            typer.echo(
+                f"{report.experiment}: {report.cells} cells, {report.added} queued now, "
+                f"{report.existing} already in {database.url}"
+                + (f", {report.requeued} failed runs queued again" if report.requeued else "")
+            )
     if not queue_only:
         if executor is Executor.ray:
-            _run_ray(database, database_url(db), report.experiment, checkpoints, lease_seconds)
+            for name in names:
+                _run_ray(database, database_url(db), name, checkpoints, lease_seconds)
         else:
             _run_local(
-                database, database_url(db), report.experiment, workers, checkpoints,
+                database, database_url(db), names, workers, checkpoints,
                 lease_seconds, log_dir, show_live=not as_json, batch=batch_size,
             )
-    counts = status_counts(database, experiment_id(database, report.experiment))
+    counts = status_counts(database, tuple(experiment_id(database, name) for name in names))
     database.close()
+    summary: dict[str, Any] = {"database": database.url}
+    if len(reports) == 1:
+        summary.update(vars(reports[0]))
+    else:
+        summary["experiments"] = [vars(report) for report in reports]
     summary["counts"] = counts
     if as_json:
         print_json(summary)
@@ -150,7 +173,7 @@ def _check_batch_fits(grid: Grid, batch: int) -> None:
 def _run_local(
     database: Database,
     url: str,
-    experiment: str,
+    experiments: list[str],
     workers: int | None,
     checkpoints: Path,
     lease_seconds: float,
@@ -165,13 +188,14 @@ def _run_local(
     gpus = visible_gpus()
     count = workers or default_worker_count(gpus)
     started = start_local_workers(
-        url, count, experiment=experiment, checkpoints=checkpoints,
+        url, count, experiments=experiments, checkpoints=checkpoints,
         lease_seconds=lease_seconds, log_dir=log_dir, gpus=gpus, batch=batch,
     )
     if show_live:
         typer.echo(f"{count} worker(s), logs in {log_dir}/", err=True)
     try:
-        _watch(database, experiment, lambda: all(w.finished() for w in started), show_live)
+        watched = experiments[0] if len(experiments) == 1 else None
+        _watch(database, watched, lambda: all(w.finished() for w in started), show_live)
     except KeyboardInterrupt:
         typer.echo("stopping workers (they checkpoint first) ...", err=True)
         for worker in started:
@@ -240,7 +264,13 @@ def worker(
     worker_id: Annotated[
         str | None, typer.Option(help="Name stored with the runs [default: <host>-<pid>].")
     ] = None,
-    experiment: ExperimentOption = None,
+    experiment: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--experiment", "-e",
+            help="Only runs of this experiment (grid name); repeat for several [default: all].",
+        ),
+    ] = None,
     max_runs: Annotated[int | None, typer.Option(min=1, help="Leave after this many runs.")] = None,
     wait: Annotated[
         bool, typer.Option("--wait", help="Keep polling for new work when the queue is empty.")
@@ -288,7 +318,7 @@ def worker(
         worker_id=worker_id or default_worker_id(),
         checkpoints=checkpoints,
         lease_seconds=lease_seconds,
-        experiment=experiment,
+        experiments=tuple(experiment or ()),
         max_runs=max_runs,
         wait=wait,
         poll_seconds=poll_seconds,
@@ -301,8 +331,8 @@ def worker(
 
     try:
         summary = run_worker(options, stop_requested=stop)
-    except KeyError:
-        fail(f"no experiment named {experiment!r}", EXIT_BAD_INPUT)
+    except KeyError as err:
+        fail(f"no experiment named {err.args[0]!r}", EXIT_BAD_INPUT)
     except BatchTooLargeError as err:
         fail(str(err), EXIT_BAD_INPUT)
     outcome = vars(summary)

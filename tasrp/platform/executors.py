@@ -11,6 +11,7 @@ import os
 import shutil
 import subprocess
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -87,15 +88,16 @@ def start_local_workers(
     db_url: str,
     count: int,
     *,
-    experiment: str,
+    experiments: Sequence[str],
     checkpoints: Path,
     lease_seconds: float,
     log_dir: Path,
     gpus: list[str] | None = None,
     batch: int | str = 1,
 ) -> list[LocalWorker]:
-    """Start `count` `tasrp worker` subprocesses for one experiment, logging to `log_dir`
-    (each training run batches of up to `batch` runs, or 'auto').
+    """Start `count` `tasrp worker` subprocesses that claim runs of `experiments` (one or
+    several grids' names), logging to `log_dir` (each training run batches of up to
+    `batch` runs, or 'auto').
 
     The database URL travels in the TASRP_DB environment variable, never on a command
     line, where `ps` would show a password.
@@ -113,7 +115,7 @@ def start_local_workers(
         command = [
             sys.executable, "-m", "tasrp.cli", "worker",
             "--worker-id", worker_id,
-            "--experiment", experiment,
+            *(arg for name in experiments for arg in ("--experiment", name)),
             "--checkpoints", str(checkpoints),
             "--lease-seconds", str(lease_seconds),
             "--batch", str(batch),

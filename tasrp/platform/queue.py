@@ -145,9 +145,15 @@ def experiment_id(db: Database, name: str) -> int:
     return found
 
 
-def _in_experiment(experiment: int) -> ColumnElement[bool]:
-    """The run belongs to experiment `experiment` (its id)."""
-    return Run.id.in_(select(ExperimentRun.run_id).where(ExperimentRun.experiment_id == experiment))
+# What a claim or a count covers: one experiment (its id), several (a run of any of them,
+# once), or every run (None).
+ExperimentScope = int | tuple[int, ...] | None
+
+
+def _in_experiment(experiment: int | tuple[int, ...]) -> ColumnElement[bool]:
+    """The run belongs to experiment `experiment` (its id), or to any of several."""
+    ids = (experiment,) if isinstance(experiment, int) else experiment
+    return Run.id.in_(select(ExperimentRun.run_id).where(ExperimentRun.experiment_id.in_(ids)))
 
 
 def reclaim_expired(session: Session) -> int:
@@ -224,10 +230,11 @@ def claim_batch(
     size: int | Callable[[str], int],
     *,
     lease_seconds: float = DEFAULT_LEASE_SECONDS,
-    experiment: int | None = None,
+    experiment: ExperimentScope = None,
     run_id: int | None = None,
 ) -> list[Lease]:
-    """Atomically take the oldest queued run (of `experiment`, or run `run_id` itself) and
+    """Atomically take the oldest queued run (of `experiment`: one id or several, see
+    ExperimentScope; or run `run_id` itself) and
     up to `size - 1` more queued runs of its batch (`same_batch` with it), oldest first: a
     run batch, the lead first; empty when nothing is claimable. A single run is
     `claim_batch(db, worker_id, 1)`.
@@ -269,7 +276,7 @@ def _take(
     session: Session,
     worker_id: str,
     lease_seconds: float,
-    experiment: int | None,
+    experiment: ExperimentScope,
     run_id: int | None,
 ) -> Lease | None:
     """Claim the oldest queued run (of `experiment`, or `run_id`) in `session` and open its
@@ -320,7 +327,7 @@ def _take(
 
 
 def queued_runs(
-    db: Database, *, experiment: int | None = None, like: int | None = None
+    db: Database, *, experiment: ExperimentScope = None, like: int | None = None
 ) -> list[tuple[int, str]]:
     """(id, config_json) of the queued runs (of `experiment`), oldest first.
 
@@ -331,7 +338,9 @@ def queued_runs(
         return _queued(session, experiment, like)
 
 
-def _queued(session: Session, experiment: int | None, like: int | None) -> list[tuple[int, str]]:
+def _queued(
+    session: Session, experiment: ExperimentScope, like: int | None
+) -> list[tuple[int, str]]:
     query = select(Run.id, Run.config_json).where(Run.status == "queued")
     if experiment is not None:
         query = query.where(_in_experiment(experiment))
@@ -475,7 +484,7 @@ def release_run(db: Database, lease: Lease, wall_time_s: float, sharing: int = 1
     )
 
 
-def status_counts(db: Database, experiment: int | None = None) -> dict[str, int]:
+def status_counts(db: Database, experiment: ExperimentScope = None) -> dict[str, int]:
     """Number of runs per status (every status present, zero where none)."""
     query = select(Run.status, func.count()).group_by(Run.status)
     if experiment is not None:

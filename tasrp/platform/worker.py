@@ -41,6 +41,7 @@ from tasrp.platform.lease import Lease
 from tasrp.platform.progress import ProgressCadence, RunProgress, read_run
 from tasrp.platform.queue import (
     DEFAULT_LEASE_SECONDS,
+    ExperimentScope,
     claim_batch,
     complete_run,
     experiment_id,
@@ -191,13 +192,14 @@ class DatabaseJobContext:
 
 @dataclass
 class WorkerOptions:
-    """How a worker runs. `experiment` / `run_id` restrict what it claims."""
+    """How a worker runs. `experiments` (names; none: every experiment) / `run_id`
+    restrict what it claims."""
 
     db: str
     worker_id: str = field(default_factory=default_worker_id)
     checkpoints: Path = Path(DEFAULT_CHECKPOINTS)
     lease_seconds: float = DEFAULT_LEASE_SECONDS
-    experiment: str | None = None
+    experiments: tuple[str, ...] = ()
     run_id: int | None = None
     max_runs: int | None = None
     wait: bool = False  # keep polling for new work when the queue is empty
@@ -364,7 +366,7 @@ def _record_outcome(
         return "lost"
 
 
-def _has_pending(db: Database, experiment: int | None) -> bool:
+def _has_pending(db: Database, experiment: ExperimentScope) -> bool:
     counts = status_counts(db, experiment)
     return counts["queued"] + counts["running"] > 0
 
@@ -417,7 +419,7 @@ def run_worker(
     summary = WorkerSummary()
     db = open_database(options.db, must_exist=True)
     try:
-        scope = experiment_id(db, options.experiment) if options.experiment else None
+        scope = tuple(experiment_id(db, name) for name in options.experiments) or None
         if isinstance(limit, int) and limit > 1:
             from tasrp.platform.batch_size import check_batch_fits
 
