@@ -126,23 +126,31 @@ def join(archive: Path, destination: Path) -> int:
 
 def prune(archive: Path, merged_db: Path) -> list[str]:
     """Rewrite `archive` without the checkpoint files of its runs that are done both in it
-    and in `merged_db`; returns the names dropped. Unfinished runs keep their checkpoints."""
+    and in `merged_db`; returns the names dropped. Unfinished runs keep their checkpoints.
+    With nothing to drop the archive is left as it is (a rewrite would differ in gzip's
+    timestamp alone, a new copy of the state in git's history)."""
     merged = merged_hashes(merged_db)
     with tempfile.TemporaryDirectory() as scratch:
         with tarfile.open(archive) as tar:
             tar.extract(DB_NAME, scratch, filter="data")
+            names = tar.getnames()
         done = done_hashes(Path(scratch) / DB_NAME) & merged
+    dropped = [name for name in names if _run_file_of(name, done)]
+    if not dropped:
+        return []
     partial = archive.with_name(archive.name + ".partial")
-    dropped = []
     with tarfile.open(archive) as source, tarfile.open(partial, "w:gz") as pruned:
         for member in source.getmembers():
-            parts = Path(member.name).parts
-            if len(parts) == 3 and parts[0] == CHECKPOINTS and parts[1] in done:
-                dropped.append(member.name)
-            elif member.isfile():
+            if member.isfile() and not _run_file_of(member.name, done):
                 pruned.addfile(member, source.extractfile(member))
     partial.replace(archive)
     return dropped
+
+
+def _run_file_of(name: str, hashes: set[str]) -> bool:
+    """`name` is a file in the checkpoint folder of one of the runs `hashes`."""
+    parts = Path(name).parts
+    return len(parts) == 3 and parts[0] == CHECKPOINTS and parts[1] in hashes
 
 
 def unpack(archive: Path, work: Path) -> list[str]:

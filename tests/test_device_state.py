@@ -112,7 +112,9 @@ def test_prune_drops_only_the_files_of_runs_done_in_the_merged_database(tmp_path
     assert not (again / "checkpoints" / ("b" * 64)).exists()
     with sqlite3.connect(again / "tasrp.db") as connection:  # the rows stay
         assert connection.execute("SELECT count(*) FROM runs").fetchone() == (3,)
+    before = (archive.read_bytes(), archive.stat().st_mtime_ns)
     assert device_state.prune(archive, merged) == []  # pruning twice changes nothing
+    assert (archive.read_bytes(), archive.stat().st_mtime_ns) == before  # not even rewritten
 
 
 def test_prune_names_a_missing_database(tmp_path):
