@@ -29,15 +29,27 @@ for first in "$FILES"/state-*.tar.gz "$FILES"/state-*.tar.gz.part00; do
 done
 # The next slice carries the wheels and the light view of the tree (the states among it).
 "$PYTHON" scripts/device_tree.py size
+# A paper grid that registry/results.db holds under an older spec than its file (paper-main,
+# queued on 2026-12-15 before the fidelity pass) is queued again from the file once a grid of
+# its file's spec has a done run: its old runs leave the grid (they stay as runs of their own
+# config hash), so that no table or baseline mixes runs of the two settings.
+PAPER_GRIDS=(experiments/paper-main.yaml experiments/paper-noise.yaml experiments/paper-ablation.yaml)
+paper_grids() {  # stale | done: scripts/registry_grids.py's lines (a failure stops the collect)
+  "$PYTHON" scripts/registry_grids.py "$1" registry/results.db "${PAPER_GRIDS[@]}"
+}
+stale=$(paper_grids stale)
+if [ -n "$stale" ] && [ -n "$(paper_grids done)" ]; then
+  while read -r grid; do
+    "$TASRP" run "$grid" --queue-only --db registry/results.db
+  done <<< "$stale"
+fi
+done_grids=$(paper_grids done)
 # The committed reports and paper baseline follow the merged database (tests/test_registry.py
-# checks both): every paper grid with a done run is reported and gated (`runs list` prints
-# nothing for a grid the database does not know yet).
+# checks both): every paper grid of its file's spec with a done run is reported and gated
+# (while none has one, the reports of the older spec stay).
 grids=()
-for grid in paper-main paper-noise paper-ablation; do
-  if "$TASRP" runs list --db registry/results.db -e "$grid" --status done --json 2>/dev/null \
-      | "$PYTHON" -c 'import json, sys; text = sys.stdin.read(); sys.exit(0 if text.strip() and json.loads(text) else 1)'; then
-    grids+=(-e "$grid")
-  fi
+for grid in $done_grids; do
+  grids+=(-e "$grid")
 done
 if (( ${#grids[@]} )); then
   "$TASRP" report --all --db registry/results.db "${grids[@]}" --out reports
