@@ -14,7 +14,8 @@
 #     bash scripts/device_collect.sh <files_at>
 #
 # BUDGET leaves room, inside the 600 s command, for the wheels, an evaluation that is under
-# way when the stop comes (it is not cut; `tasrp run` is killed 150 s after the stop), and
+# way when the stop comes (it is not cut, unless the signal kills the compiler it waits on:
+# the run then goes back to the queue; `tasrp run` is killed 150 s after the stop), and
 # packing: at most about 420. (Measured on an H100, 2026-12-15: wheels, unpacking and
 # packing a 30 MB state took 11 s of a 395 s command whose `tasrp run` had 384 s.)
 set -uo pipefail

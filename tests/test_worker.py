@@ -235,6 +235,25 @@ def test_the_worker_waits_for_a_running_run_and_takes_it_when_its_lease_expires(
     assert _run(db).attempts == 2
 
 
+def test_an_error_raised_once_a_stop_was_requested_releases_the_run(db, db_target, tmp_path):
+    """The stop's signal also kills the compiler a job waits on: that error releases the run
+    (queued again, no attempt spent; one attempt allowed here), an error before the stop
+    does not."""
+    enqueue_grid(db, tiny_grid(seeds="[0, 1]", max_attempts=1))
+    stop = threading.Event()
+
+    def interrupted(config, ctx):
+        if config.seed == 1:
+            stop.set()  # the signal arrives while the job waits on a compiler
+        raise RuntimeError("INTERNAL: ptxas exited with non-zero error code 2")
+
+    summary = run_worker(_options(db_target, tmp_path), execute_batch=one_by_one(interrupted),
+                         stop_requested=stop)
+    assert (summary.failed, summary.released) == ([1], [2])
+    assert (_run(db, 2).status, _run(db, 2).error) == ("queued", None)
+    assert _run(db, 1).status == "failed" and "ptxas" in _run(db, 1).error
+
+
 def test_a_worker_with_nothing_to_do_leaves_at_once(db, db_target, tmp_path):
     started = time.monotonic()
     summary = run_worker(_options(db_target, tmp_path), execute_batch=RETURNS)

@@ -271,6 +271,7 @@ def execute_claimed_batch(
         def record(position: int, error: BaseException | None) -> None:
             index, lease, config, context, keeper = live[position]
             if index not in outcomes:
+                error = _as_stop(error, stop_requested)
                 keeper.__exit__()  # the outcome ends the lease: stop renewing it first
                 sharing = len(live) * options.device_workers
                 outcomes[index] = _record_outcome(db, lease, config, error, started, sharing)
@@ -313,6 +314,18 @@ def execute_claimed_batch(
             for position, error in enumerate(errors):
                 record(position, error)
     return [(lease, outcomes[index]) for index, lease in enumerate(leases)]
+
+
+def _as_stop(error: BaseException | None, stop_requested: threading.Event) -> BaseException | None:
+    """An error raised once a stop was requested, taken as the stop (JobStopped): the signal
+    that asks for it reaches the worker's process group, so a compiler it waits on (XLA's
+    `ptxas`) dies with it. The run then goes back to the queue without spending an attempt;
+    a genuine error comes back in the next one."""
+    if error is None or isinstance(error, JobStopped | LeaseLost) or not stop_requested.is_set():
+        return error
+    log.warning("%s once the stop was requested, taken as the stop: %s",
+                type(error).__name__, str(error).splitlines()[0][:200] if str(error) else "")
+    return JobStopped(f"stopped: {type(error).__name__} once the stop was requested")
 
 
 def _execute(
