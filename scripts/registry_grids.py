@@ -6,52 +6,47 @@
 
 `stale` prints, a line each, the spec files whose experiment the database holds under
 another spec (its `spec_yaml` is not the file's text); `done` prints the names of the grids
-held under their file's spec with at least one done run. The database is opened read-only.
+held under their file's spec with at least one done run. The database is only read
+(its schema must be current).
 """
 
 from __future__ import annotations
 
 import argparse
-import sqlite3
 import sys
 from pathlib import Path
 
 import yaml
+from sqlalchemy import select
+from sqlalchemy.exc import SQLAlchemyError
 
-
-def _held_spec(connection: sqlite3.Connection, name: str) -> str | None:
-    row = connection.execute("SELECT spec_yaml FROM experiments WHERE name = ?", (name,)).fetchone()
-    return None if row is None else row[0]
-
-
-def _done_runs(connection: sqlite3.Connection, name: str) -> int:
-    return connection.execute(
-        "SELECT count(*) FROM runs JOIN experiment_runs ON runs.id = experiment_runs.run_id"
-        " JOIN experiments ON experiments.id = experiment_runs.experiment_id"
-        " WHERE experiments.name = ? AND runs.status = 'done'",
-        (name,),
-    ).fetchone()[0]
+from tasrp.platform.queue import experiment_id, status_counts
+from tasrp.store.database import SchemaError, open_database
+from tasrp.store.schema import Experiment
 
 
 def grid_states(db: Path, specs: list[Path]) -> list[tuple[Path, str, str]]:
     """(spec file, grid name, 'absent' | 'stale' | 'current' | 'done') per file: not in the
     database, held under another spec, held under this one, and that with a done run."""
-    if not db.is_file():
-        raise FileNotFoundError(f"no database at {db}")
-    states = []
-    with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as connection:
+    database = open_database(db, upgrade=False, must_exist=True)
+    try:
+        states = []
         for spec in specs:
             text = spec.read_text()
             name = yaml.safe_load(text)["name"]
-            held = _held_spec(connection, name)
+            with database.session(write=False) as session:
+                held = session.scalar(select(Experiment.spec_yaml).where(Experiment.name == name))
             if held is None:
                 state = "absent"
             elif held != text:
                 state = "stale"
             else:
-                state = "done" if _done_runs(connection, name) else "current"
+                done = status_counts(database, experiment_id(database, name))["done"]
+                state = "done" if done else "current"
             states.append((spec, name, state))
-    return states
+        return states
+    finally:
+        database.close()
 
 
 def main() -> None:
@@ -62,7 +57,7 @@ def main() -> None:
     args = parser.parse_args()
     try:
         states = grid_states(args.db, args.specs)
-    except (OSError, yaml.YAMLError, KeyError, TypeError, sqlite3.Error) as err:
+    except (OSError, yaml.YAMLError, KeyError, TypeError, SchemaError, SQLAlchemyError) as err:
         print(f"registry_grids.py: {err}", file=sys.stderr)
         sys.exit(2)
     for spec, name, state in states:
