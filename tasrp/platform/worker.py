@@ -323,8 +323,9 @@ def _as_stop(error: BaseException | None, stop_requested: threading.Event) -> Ba
     a genuine error comes back in the next one."""
     if error is None or isinstance(error, JobStopped | LeaseLost) or not stop_requested.is_set():
         return error
+    first_line = (str(error).splitlines() or [""])[0][:200]
     log.warning("%s once the stop was requested, taken as the stop: %s",
-                type(error).__name__, str(error).splitlines()[0][:200] if str(error) else "")
+                type(error).__name__, first_line)
     return JobStopped(f"stopped: {type(error).__name__} once the stop was requested")
 
 
