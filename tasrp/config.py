@@ -209,14 +209,21 @@ TRACED_ENV_FIELDS = (
 TASRP_SWITCHES = ("use_teacher", "use_explicit_risk", "use_residual", "use_cost")
 
 
+def untraced_env(env: EnvParams) -> EnvParams:
+    """`env` with its traced fields (`TRACED_ENV_FIELDS`) at their defaults: clean
+    observations at the default noise stds (a run's own stds travel as a traced value)."""
+    default_env = EnvParams()
+    return dataclasses.replace(
+        env, **{name: getattr(default_env, name) for name in TRACED_ENV_FIELDS}
+    )
+
+
 def batch_config(config: RunConfig) -> RunConfig:
     """`config` with every traced field normalised: seed 0, the default evaluation, clean
-    observations at the default noise stds, and for the TASRP family the name `tasrp` with
-    every switch on. Configs with equal batch configs train as one vmapped program."""
-    default_env = EnvParams()
-    env = dataclasses.replace(
-        config.env, **{name: getattr(default_env, name) for name in TRACED_ENV_FIELDS}
-    )
+    observations at the default noise stds (`untraced_env`), and for the TASRP family the
+    name `tasrp` with every switch on. Configs with equal batch configs train as one
+    vmapped program."""
+    env = untraced_env(config.env)
     algorithm, tasrp = config.algorithm, config.tasrp
     if algorithm in ABLATION_FLAGS:
         algorithm = "tasrp"

@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from evaluation_rows import assert_rows_close
 
 from tasrp.algos import build_algorithm
 from tasrp.algos.rollout import init_normalizers
@@ -251,15 +252,16 @@ def test_runs_differing_in_seed_are_evaluated_in_one_program_as_each_alone(polic
     params, apply = policy
     learner = build_algorithm(CONFIG).init(jax.random.PRNGKey(2), 55, 57 + 2)
     other = PolicyParams(learner.actor_params, init_normalizers(55, 57).obs)
-    group = evaluate_policies(CONFIG, [params, other], apply)
+    group = evaluate_policies([CONFIG, CONFIG], [params, other], apply)
     alone = [evaluated[-1], evaluate_policy(CONFIG, other, apply)]
     assert alone[0].rows != alone[1].rows  # two policies that fly differently
     for together, by_itself in zip(group, alone, strict=True):
-        assert together.rows == by_itself.rows
+        assert_rows_close(together.rows, by_itself.rows, "member")
+        # 40 steps carry the batch's matmul rounding to about 1e-5 m (0.1 mm allowed).
         for key in ("uav_pos", "target_pos"):
             np.testing.assert_allclose(getattr(together.trajectories["gate"], key),
                                        getattr(by_itself.trajectories["gate"], key),
-                                       rtol=1e-5, atol=1e-6)
+                                       rtol=0, atol=1e-4)
 
 
 def test_trajectory_file_round_trip_without_pickle(evaluated, tmp_path):
@@ -298,11 +300,12 @@ def test_cpu_pieces_give_every_episode_its_own_statistics(policy, evaluated, mon
     learner = build_algorithm(CONFIG).init(jax.random.PRNGKey(2), 55, 57 + 2)
     other = PolicyParams(learner.actor_params, init_normalizers(55, 57).obs)
     stacked = jax.tree.map(lambda *leaves: jnp.stack(leaves), params, other)
-    whole_group, _ = ScenarioEvaluator(CONFIG, apply).group_episodes("gate", stacked, 2)
+    clean = jnp.zeros((2, 4))
+    whole_group, _ = ScenarioEvaluator(CONFIG, apply).group_episodes("gate", stacked, clean)
     monkeypatch.setattr("tasrp.training.evaluate.CPU_ROLLOUT_EPISODES", 8)
     pieced = ScenarioEvaluator(CONFIG, apply)
     stats_8, path_8, _ = pieced.episodes("gate", params)
-    group_8, _ = pieced.group_episodes("gate", stacked, 2)
+    group_8, _ = pieced.group_episodes("gate", stacked, clean)
     assert not np.all(stats.length[0] == stats.length[1])  # the two pieces differ
     for got, want in [((stats_8, path_8), (stats, path)), *zip(group_8, whole_group, strict=True)]:
         for name in EpisodeStats._fields:

@@ -18,6 +18,7 @@ import jax
 import numpy as np
 import pytest
 from entrypoint import SMOKE_GRID
+from evaluation_rows import assert_rows_close
 
 from tasrp.config import batch_config, make_run_config
 from tasrp.contract import EvaluationRow, JobContext, JobStopped, LeaseLost
@@ -260,12 +261,12 @@ class OrderContext(RecordingContext):
 
 def note_evaluations(monkeypatch, events: list[tuple[str, ...]]) -> None:
     """Note ("evaluating", scenario) in `events` as each scenario's evaluation starts (its
-    initial states: the single and the group program alike)."""
+    initial states)."""
     initial_states = ScenarioEvaluator.initial_states
 
-    def noted(self, scenario):
+    def noted(self, scenario, noise_stds=None):
         events.append(("evaluating", scenario))
-        return initial_states(self, scenario)
+        return initial_states(self, scenario, noise_stds)
 
     monkeypatch.setattr(ScenarioEvaluator, "initial_states", noted)
 
@@ -490,5 +491,6 @@ def test_a_noisy_member_trains_as_the_noisy_run_alone_and_is_evaluated_noisy(
                         leaves(final_state(single.checkpoint_dir)), strict=True):
             np.testing.assert_allclose(x, y, rtol=1e-3, atol=1e-5)
     saved = contexts[1].checkpoint_dir / CHECKPOINT_NAME
-    assert contexts[1].evaluations == evaluate_checkpoint(noisy, saved).rows
+    # Evaluated with the clean member in one program: equal up to the batch's rounding.
+    assert_rows_close(contexts[1].evaluations, evaluate_checkpoint(noisy, saved).rows, "noisy")
     assert contexts[1].evaluations != evaluate_checkpoint(CONFIG, saved).rows  # seen clean

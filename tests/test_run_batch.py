@@ -1,6 +1,7 @@
-"""Run batches (docs/training.md "Run batches"): which configs share a batch (`batch_key`), and a
+"""Run batches (docs/training.md "Run batches"): which configs share a batch (`batch_key`), a
 member's training equals the same run trained alone with the same key, for a seed, a noise and
-an ablation member, on the real pursuit env at toy sizes."""
+an ablation member, and its evaluation in the batch's one program equals its own alone, on the
+real pursuit env at toy sizes."""
 
 import dataclasses
 
@@ -10,10 +11,24 @@ import tasrp  # noqa: F401  (before jax: sets the CPU XLA flag)
 import jax
 import numpy as np
 import pytest
+from evaluation_rows import assert_rows_close
 
 from tasrp.algos.tasrp import tasrp_metric_names
-from tasrp.config import ABLATION_FLAGS, TasrpConfig, batch_config, batch_key, make_run_config
-from tasrp.training.train import Trainer, seed_key, traced_settings
+from tasrp.config import (
+    ABLATION_FLAGS,
+    EvalConfig,
+    TasrpConfig,
+    batch_config,
+    batch_key,
+    make_run_config,
+)
+from tasrp.training.evaluate import evaluate_policies
+from tasrp.training.train import (
+    MemberPolicy,
+    Trainer,
+    seed_key,
+    traced_settings,
+)
 
 ENVS, HORIZON = 4, 4
 STEPS_PER_ITERATION = ENVS * HORIZON
@@ -184,3 +199,45 @@ def test_members_report_their_own_metric_names_and_switched_off_parts_stay(train
 def test_a_config_of_another_batch_is_refused(trainer):
     with pytest.raises(ValueError, match="batch_key differs"):
         trainer.init_batch([tiny_config(), tiny_config("mappo")])
+
+
+def evaluated_config(algorithm, noise="clean"):
+    """A tiny member whose evaluation is 2 rounds x 4 instances of the gate scenario."""
+    return dataclasses.replace(
+        tiny_config(algorithm, noise, seed=1),
+        eval=EvalConfig(scenarios=("gate",), rounds=2, instances=4),
+    )
+
+
+def test_a_batch_evaluates_in_one_program_as_each_member_alone(trainer, batch_run):
+    """Members of different noise and switches evaluated together, as the job evaluates a
+    batch (one vmapped program, `trainer.member_policy_apply`), get the rows and trajectory
+    each gets alone (a batch of one); the noise and the
+    switches still act."""
+    state = Trainer.member_states(batch_run[0])[0]
+    params = Trainer.policy_params(state)
+    heads = params.actor_params["params"]
+    # A saturated residual and an open gate: the switches change the actions.
+    loud = {**heads, "safety": {**heads["safety"], "kernel": heads["safety"]["kernel"] * 1e3},
+            "gate": {**heads["gate"], "bias": heads["gate"]["bias"] + 10.0}}
+    params = params._replace(actor_params={"params": loud})
+    configs = [evaluated_config("tasrp"), evaluated_config("tasrp", "noisy"),
+               evaluated_config("tasrp-no-gate"), evaluated_config("tasrp-no-residual")]
+    members = [MemberPolicy(params, traced_settings(config).switches) for config in configs]
+    together = evaluate_policies(configs, members, trainer.member_policy_apply)
+    alone = [
+        evaluate_policies([config], [member], trainer.member_policy_apply)[0]
+        for config, member in zip(configs, members, strict=True)
+    ]
+    for config, got, want in zip(configs, together, alone, strict=True):
+        assert_rows_close(got.rows, want.rows, f"{config.algorithm} {config.env.noise}")
+        for key in ("uav_pos", "target_pos"):
+            np.testing.assert_allclose(getattr(got.trajectories["gate"], key),
+                                       getattr(want.trajectories["gate"], key),
+                                       rtol=1e-5, atol=1e-6)
+    returns = [[row.mean_return for row in result.rows] for result in together]
+    assert returns[0] != pytest.approx(returns[1], rel=1e-3)  # the noisy member sees noise
+    # The residual acts with the gate open (no-gate), not without the residual branch.
+    assert returns[2] != pytest.approx(returns[3], rel=1e-3)
+    with pytest.raises(ValueError, match="share env dynamics and protocol"):
+        evaluate_policies([configs[0], tiny_config()], members[:2], trainer.member_policy_apply)

@@ -15,8 +15,8 @@ per-instance `finished` mask freezes its statistics after that step.
     result.rows            # list[EvaluationRow], scenario-major, rounds ascending
     result.trajectories    # {scenario: Trajectory} (instance 0 of round 0)
     tasrp.trajectory.save_trajectory(path, result.trajectories["gate"])
-    for per_member in evaluate_scenarios(config, [params_a, params_b], policy_apply):
-        per_member[0].rows  # one scenario's rows of the first policy, evaluated on next()
+    for per_member in evaluate_scenarios([config_a, config_b], [policy_a, policy_b], apply):
+        per_member[0].rows  # one scenario's rows of the first run, evaluated on next()
 
 Metric definitions and the trajectory file format: docs/evaluation.md.
 """
@@ -33,8 +33,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tasrp.config import TEST_PROTOCOL, VALIDATION_PROTOCOL, VALIDATION_SCENARIOS, RunConfig
+from tasrp.config import (
+    TEST_PROTOCOL,
+    VALIDATION_PROTOCOL,
+    VALIDATION_SCENARIOS,
+    EvalConfig,
+    RunConfig,
+    untraced_env,
+)
 from tasrp.contract import EvaluationRow
+from tasrp.env.observation import observation_noise_std
 from tasrp.env.params import SCENARIOS, EnvParams
 from tasrp.training.episode_stats import (
     EpisodeStats,
@@ -47,6 +55,7 @@ from tasrp.trajectory import Trajectory
 
 Array = jax.Array
 PolicyApply = Callable[[Any, Array], Array]  # (params, obs [..., 2, 55]) -> mean [..., 2, 4]
+EvaluationKey = tuple[EnvParams, EvalConfig]
 
 # Folded into the eval seed's key on the validation protocol (any fixed value outside the
 # scenario indices 0-2 would do: "VAL" in ASCII).
@@ -83,58 +92,49 @@ def round_keys(seed: int, scenario: str, rounds: int, protocol: str = TEST_PROTO
 
 
 def _dynamics_params(env_params: EnvParams) -> EnvParams:
-    """The env parameters with the scenario normalised: `transition` never reads it (a
-    scenario is a layout distribution, drawn only when an episode starts) and evaluation's
-    reset takes it as an argument, so runs and scenarios that differ only there share one
-    compiled rollout and one compiled reset."""
-    return env_params.replace(scenario="mixed")
+    """The env parameters with the scenario and the observation noise normalised:
+    `transition` reads neither (a scenario is a layout distribution, drawn only when an
+    episode starts; the noise stds travel in the env state, `info["noise_std"]`) and
+    evaluation's reset takes both as arguments, so runs and scenarios that differ only
+    there share one compiled rollout and one compiled reset."""
+    return untraced_env(env_params).replace(scenario="mixed")
 
 
 @functools.lru_cache(maxsize=8)
-def _reset_program(env_params: EnvParams, instances: int) -> Callable[[Array, Array], Any]:
-    """Jitted `(round keys [R, 2], scenario index into SCENARIOS []) -> Brax states
-    [R * N]` (round-major) of `env_params` (scenario normalised, `_dynamics_params`)."""
+def _reset_program(env_params: EnvParams, instances: int) -> Callable[..., Any]:
+    """Jitted `(round keys [R, 2], scenario index into SCENARIOS [], noise stds [M, 4]) ->
+    Brax states [M, R * N]` (round-major) of `env_params` (`_dynamics_params`): member m's
+    episodes are everyone's, observed with noise of its own stds."""
     from tasrp.env import PursuitEnv
 
     env = PursuitEnv(env_params)
 
-    def reset(keys: Array, scenario: Array) -> Any:
+    def reset(keys: Array, scenario: Array, noise_std: Array) -> Any:
         instance_keys = jax.vmap(lambda key: jax.random.split(key, instances))(keys)
         flat = instance_keys.reshape(-1, instance_keys.shape[-1])
-        return jax.vmap(env.reset, in_axes=(0, None))(flat, scenario)
+        return jax.vmap(env.reset, in_axes=(0, None, None))(flat, scenario, noise_std)
 
-    return jax.jit(reset)
+    return jax.jit(jax.vmap(reset, in_axes=(None, None, 0)))
 
 
 @functools.lru_cache(maxsize=4)
 def _rollout_program(env_params: EnvParams, policy_apply: PolicyApply) -> Callable[..., Any]:
-    """Jitted `(policy_params, states [B]) -> (EpisodeStats [B], trajectory of env 0)`.
+    """Jitted `(policies stacked [M, ...], states [M, B]) -> (EpisodeStats [M, B],
+    trajectories of each member's env 0 [M, ...])`: the members of a run batch (or one
+    run, M = 1) in one program, each on its own states.
 
-    Cached per (dynamics, policy function) so that a worker process compiles it once for
-    all runs and scenarios that share them.
+    One program for the M policies: each step's kernels cover M x B envs, which on a
+    latency-bound GPU costs less than M steps of B (docs/BENCHMARKS.md
+    `batch_throughput_gpu`). The while loop runs until every member's episodes have ended,
+    and `accumulate` leaves ended episodes unchanged. Cached per (dynamics, policy
+    function) so that a worker process compiles it once for all runs and scenarios that
+    share them.
     """
-    return jax.jit(_rollout(env_params, policy_apply))
-
-
-@functools.lru_cache(maxsize=4)
-def _group_rollout_program(
-    env_params: EnvParams, policy_apply: PolicyApply
-) -> Callable[..., Any]:
-    """`_rollout_program` of S runs that differ only in seed: `(policy_params stacked
-    [S, ...], states [B]) -> (EpisodeStats [S, B], trajectories [S, ...])`, every member on
-    the same episodes.
-
-    One program for the group's S policies: each step's kernels cover S x B envs, which on
-    a latency-bound GPU costs less than S steps of B (measured for training, not yet for
-    evaluation: docs/BENCHMARKS.md `train_throughput_tasrp_3seeds_gpu`). A member's
-    episodes are those of its own `_rollout_program`; the while loop runs until every
-    member's have ended, and `accumulate` leaves ended episodes unchanged.
-    """
-    return jax.jit(jax.vmap(_rollout(env_params, policy_apply), in_axes=(0, None)))
+    return jax.jit(jax.vmap(_rollout(env_params, policy_apply)))
 
 
 def _rollout(env_params: EnvParams, policy_apply: PolicyApply) -> Callable[..., Any]:
-    """The rollout `_rollout_program` jits: `(policy_params, states [B])`."""
+    """One member's rollout, which `_rollout_program` vmaps: `(policy, states [B])`."""
     from tasrp.env import PursuitEnv
 
     env = PursuitEnv(env_params)
@@ -171,54 +171,63 @@ def _rollout(env_params: EnvParams, policy_apply: PolicyApply) -> Callable[..., 
     return rollout
 
 
+def _member(tree: Any, m: int) -> Any:
+    """Member m of a pytree whose leaves lead with the member axis."""
+    return jax.tree.map(lambda leaf: leaf[m], tree)
+
+
 class ScenarioEvaluator:
-    """The evaluation of one configuration's policy on its validation scenarios.
+    """The evaluation of policies of one configuration's protocol on its validation
+    scenarios.
 
     A scenario's initial states come from a reset of the run's env with that scenario
-    forced (its index passed to `PursuitEnv.reset`, the run's noise mode kept); one
-    compiled reset (`_reset_program`) and one compiled rollout (`_rollout_program`) serve
-    every scenario.
+    forced (its index passed to `PursuitEnv.reset`) and each member's observation noise;
+    one compiled reset (`_reset_program`) and one compiled rollout (`_rollout_program`)
+    serve every scenario and every member of a run batch.
     """
 
     def __init__(self, config: RunConfig, policy_apply: PolicyApply) -> None:
         self.config = config
         self._dynamics = _dynamics_params(config.env)
-        self._policy_apply = policy_apply
         self._rollout = _rollout_program(self._dynamics, policy_apply)
 
-    def initial_states(self, scenario: str) -> Any:
-        """Brax states `[rounds * instances]` (round-major) that start a scenario's episodes."""
+    def initial_states(self, scenario: str, noise_stds: Array | None = None) -> Any:
+        """Brax states `[rounds * instances]` (round-major) that start a scenario's episodes
+        under config's noise; with `noise_stds` `[M, 4]`, states `[M, rounds * instances]`,
+        member m's observed with noise of stds `noise_stds[m]`."""
         evaluation = self.config.eval
         reset = _reset_program(self._dynamics, evaluation.instances)
-        return reset(
+        stds = observation_noise_std(self.config.env)[None] if noise_stds is None else noise_stds
+        states = reset(
             round_keys(evaluation.seed, scenario, evaluation.rounds, evaluation.protocol),
             jnp.asarray(SCENARIOS.index(scenario), jnp.int32),
+            jnp.asarray(stds, jnp.float32),
         )
+        return _member(states, 0) if noise_stds is None else states
 
     def episodes(
         self, scenario: str, policy_params: Any
     ) -> tuple[EpisodeStats, dict[str, np.ndarray], Any]:
-        """Run a scenario's episodes: (EpisodeStats `[rounds, instances]` as numpy, the
-        uncut path of round 0 instance 0, the initial states `[rounds * instances]`)."""
-        initial = self.initial_states(scenario)
-        stats, path = _in_pieces(self._rollout, policy_params, initial)
-        return self._by_round(stats), path, initial
+        """Run a scenario's episodes of one policy under config's noise: (EpisodeStats
+        `[rounds, instances]` as numpy, the uncut path of round 0 instance 0, the initial
+        states `[rounds * instances]`)."""
+        stacked = jax.tree.map(lambda leaf: jnp.asarray(leaf)[None], policy_params)
+        [(stats, path)], initial = self.group_episodes(
+            scenario, stacked, observation_noise_std(self.config.env)[None]
+        )
+        return stats, path, _member(initial, 0)
 
     def group_episodes(
-        self, scenario: str, stacked_params: Any, members: int
+        self, scenario: str, stacked_params: Any, noise_stds: Array
     ) -> tuple[list[tuple[EpisodeStats, dict[str, np.ndarray]]], Any]:
-        """`episodes` of the `members` policies of runs that differ only in seed (params
-        stacked `[S, ...]`) in one program: ([(EpisodeStats `[rounds, instances]`, path)] per
-        member, initial states)."""
-        initial = self.initial_states(scenario)
-        program = _group_rollout_program(self._dynamics, self._policy_apply)
-        stats, path = _in_pieces(program, stacked_params, initial)
+        """`episodes` of M policies (params stacked `[M, ...]`), member m observing with noise
+        of stds `noise_stds[m]` (`[M, 4]`), in one program: ([(EpisodeStats
+        `[rounds, instances]`, path)] per member, initial states `[M, rounds * instances]`)."""
+        initial = self.initial_states(scenario, noise_stds)
+        stats, path = _in_pieces(self._rollout, stacked_params, initial)
         per_member = [
-            (
-                self._by_round(EpisodeStats(*(leaf[m] for leaf in stats))),
-                {key: value[m] for key, value in path.items()},
-            )
-            for m in range(members)
+            (self._by_round(_member(stats, m)), _member(path, m))
+            for m in range(len(noise_stds))
         ]
         return per_member, initial
 
@@ -234,7 +243,8 @@ class ScenarioEvaluator:
     def scenario_result(
         self, scenario: str, stats: EpisodeStats, path: dict[str, np.ndarray], initial: Any
     ) -> tuple[list[EvaluationRow], Trajectory]:
-        """A scenario's rows and trajectory from its episodes (`episodes`' three values)."""
+        """A scenario's rows and trajectory from one policy's episodes (`episodes`' three
+        values)."""
         evaluation = self.config.eval
         dt = self.config.env.action_dt
         rows = [
@@ -254,17 +264,17 @@ def _in_pieces(
     program: Callable[..., Any], policy_params: Any, initial: Any
 ) -> tuple[EpisodeStats, dict[str, np.ndarray]]:
     """`program(policy_params, initial)` as numpy, on the CPU over consecutive pieces of at
-    most CPU_ROLLOUT_EPISODES of the states `[B]`: the statistics (leaves `[..., B]`)
-    concatenated in order, the path of the first piece's env 0 (env 0 of the whole).
-    Episodes are independent, so each keeps its outcome; sums over its steps may differ in
-    the last float bits, as a smaller batch's kernels sum in another order."""
-    episodes = initial.done.shape[0]
+    most CPU_ROLLOUT_EPISODES of the states `[M, B]` (along B): the statistics (leaves
+    `[M, B]`) concatenated in order, the paths of the first piece's env 0 (env 0 of the
+    whole). Episodes are independent, so each keeps its outcome; sums over its steps may
+    differ in the last float bits, as a smaller batch's kernels sum in another order."""
+    episodes = initial.done.shape[-1]
     if jax.default_backend() != "cpu" or episodes <= CPU_ROLLOUT_EPISODES:
         return jax.device_get(program(policy_params, initial))
     pieces = [
         jax.device_get(program(
             policy_params,
-            jax.tree.map(lambda leaf, s=start: leaf[s:s + CPU_ROLLOUT_EPISODES], initial),
+            jax.tree.map(lambda leaf, s=start: leaf[:, s:s + CPU_ROLLOUT_EPISODES], initial),
         ))
         for start in range(0, episodes, CPU_ROLLOUT_EPISODES)
     ]
@@ -304,44 +314,49 @@ def _trajectory(
     )
 
 
-def evaluate_scenarios(
-    config: RunConfig, policy_params: Sequence[Any], policy_apply: PolicyApply
-) -> Iterator[list[EvaluationResult]]:
-    """The protocol of `config.eval` on the policies of runs that differ only in seed (one
-    per member, all of `config`'s policy, env and evaluation protocol), one scenario at a
-    time: yields, per scenario of `config.eval.scenarios` in order, one EvaluationResult
-    per member holding that scenario's rows (rounds ascending) and trajectory. A scenario
-    is evaluated only when the next value is asked for, so a caller can record each one
-    before the next runs.
+def evaluation_key(config: RunConfig) -> EvaluationKey:
+    """What runs evaluated in one program must share: the env's dynamics (scenario and
+    noise normalised, `_dynamics_params`) and the evaluation protocol. The members of a run
+    batch with equal `config.eval` share it; their policies and noise may differ."""
+    return _dynamics_params(config.env), config.eval
 
-    A group of one runs its own program (`_rollout_program`), a larger group one vmapped
-    program per scenario (`_group_rollout_program`): member m's results are those of its
-    own program up to the order in which batched matmuls sum.
+
+def evaluate_scenarios(
+    configs: Sequence[RunConfig], policy_params: Sequence[Any], policy_apply: PolicyApply
+) -> Iterator[list[EvaluationResult]]:
+    """The protocol of `config.eval` on the policies of runs of equal `evaluation_key`
+    (member m: `configs[m]`, whose observation noise it sees, and `policy_params[m]`, for
+    `policy_apply`), one scenario at a time: yields, per scenario of `config.eval.scenarios`
+    in order, one EvaluationResult per member holding that scenario's rows (rounds
+    ascending) and trajectory. A scenario is evaluated only when the next value is asked
+    for, so a caller can record each one before the next runs.
+
+    Every member runs on the same episodes in one vmapped program per scenario
+    (`_rollout_program`): member m's results are those it gets alone up to the order in
+    which batched matmuls sum. Raises ValueError for configs of different evaluation keys.
     """
-    evaluator = ScenarioEvaluator(config, policy_apply)
-    members = len(policy_params)
-    stacked = None
-    if members > 1:
-        stacked = jax.tree.map(lambda *leaves: jnp.stack(leaves), *policy_params)
-    for scenario in config.eval.scenarios:
-        if stacked is None:
-            per_member = [evaluator.scenario(scenario, policy_params[0])]
-        else:
-            episodes, initial = evaluator.group_episodes(scenario, stacked, members)
-            per_member = [
-                evaluator.scenario_result(scenario, stats, path, initial)
-                for stats, path in episodes
-            ]
+    key = evaluation_key(configs[0])
+    if any(evaluation_key(config) != key for config in configs):
+        raise ValueError("runs evaluated together must share env dynamics and protocol")
+    evaluator = ScenarioEvaluator(configs[0], policy_apply)
+    stacked = jax.tree.map(lambda *leaves: jnp.stack(leaves), *policy_params)
+    noise_stds = jnp.stack([observation_noise_std(config.env) for config in configs])
+    for scenario in configs[0].eval.scenarios:
+        episodes, initial = evaluator.group_episodes(scenario, stacked, noise_stds)
+        per_member = [
+            evaluator.scenario_result(scenario, stats, path, _member(initial, m))
+            for m, (stats, path) in enumerate(episodes)
+        ]
         yield [EvaluationResult(rows, {scenario: trajectory}) for rows, trajectory in per_member]
 
 
 def evaluate_policies(
-    config: RunConfig, policy_params: Sequence[Any], policy_apply: PolicyApply
+    configs: Sequence[RunConfig], policy_params: Sequence[Any], policy_apply: PolicyApply
 ) -> list[EvaluationResult]:
     """`evaluate_scenarios` gathered: per member its rows (scenario-major, rounds ascending)
     and one trajectory per scenario."""
     results = [EvaluationResult([], {}) for _ in policy_params]
-    for per_member in evaluate_scenarios(config, policy_params, policy_apply):
+    for per_member in evaluate_scenarios(configs, policy_params, policy_apply):
         for result, scenario_result in zip(results, per_member, strict=True):
             result.rows.extend(scenario_result.rows)
             result.trajectories.update(scenario_result.trajectories)
@@ -357,7 +372,18 @@ def evaluate_policy(
     `Trainer.policy_apply` (or `tasrp.training.train.make_policy_apply(config)`); the apply gets
     observations `[B, 2, 55]` and must return the mean action `[B, 2, 4]`.
     """
-    [result] = evaluate_policies(config, [policy_params], policy_apply)
+    [result] = evaluate_policies([config], [policy_params], policy_apply)
+    return result
+
+
+def _evaluate_stored(config: RunConfig, params: Any) -> EvaluationResult:
+    """`evaluate_policy` of a run's stored PolicyParams through its batch's member policy
+    (`make_member_policy_apply`, the switches of `config`): the program the job evaluated it
+    with, so a run evaluated alone re-evaluates to its recorded rows on the same device."""
+    from tasrp.training.train import MemberPolicy, make_member_policy_apply, traced_settings
+
+    member = MemberPolicy(params, traced_settings(config).switches)
+    [result] = evaluate_policies([config], [member], make_member_policy_apply(config))
     return result
 
 
@@ -365,10 +391,9 @@ def evaluate_checkpoint(
     config: RunConfig, checkpoint_path: str | os.PathLike[str]
 ) -> EvaluationResult:
     """`evaluate_policy` on the TrainState saved at `checkpoint_path` by a run of `config`."""
-    from tasrp.training.train import load_policy, make_policy_apply
+    from tasrp.training.train import load_policy
 
-    policy_params = load_policy(checkpoint_path, config)
-    return evaluate_policy(config, policy_params, make_policy_apply(config))
+    return _evaluate_stored(config, load_policy(checkpoint_path, config))
 
 
 def evaluate_policy_file(
@@ -376,6 +401,6 @@ def evaluate_policy_file(
 ) -> EvaluationResult:
     """`evaluate_policy` of `config.eval` on the policy file (`save_policy`) of a run of
     `config`; raises CheckpointError on a file that is not that run's policy."""
-    from tasrp.training.train import load_policy_file, make_policy_apply
+    from tasrp.training.train import load_policy_file
 
-    return evaluate_policy(config, load_policy_file(policy_path, config), make_policy_apply(config))
+    return _evaluate_stored(config, load_policy_file(policy_path, config))

@@ -24,7 +24,6 @@ outcome itself. See docs/evaluation.md ("The job") and docs/platform.md ("Run ba
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import time
 from collections.abc import Callable, Sequence
@@ -42,7 +41,12 @@ from tasrp.contract import (
     JobStopped,
     LeaseLost,
 )
-from tasrp.training.evaluate import EvaluationResult, evaluate_scenarios
+from tasrp.training.evaluate import (
+    EvaluationKey,
+    EvaluationResult,
+    evaluate_scenarios,
+    evaluation_key,
+)
 from tasrp.training.train import (
     CheckpointError,
     PolicyParams,
@@ -332,9 +336,10 @@ def _train_members(
 def _evaluate_members(
     configs: Sequence[RunConfig], contexts: Sequence[JobContext], states: Sequence[TrainState]
 ) -> list[BaseException | None]:
-    """Evaluate trained members that differ only in seed (one policy, one env, one
-    evaluation protocol) together (`tasrp.training.evaluate.evaluate_scenarios`, one
-    vmapped program per scenario) and record each via its ctx: first the final checkpoint
+    """Evaluate trained members of one run batch and one evaluation protocol together
+    (`tasrp.training.evaluate.evaluate_scenarios`, one vmapped program per scenario, each
+    member with its own policy, switches and observation noise) and record each via its
+    ctx: first the final checkpoint
     and the policy file as artifacts, then, as soon as a scenario is evaluated and before
     the next one runs, that scenario's trajectory (an artifact) and its rounds of
     `config.eval` (so `tasrp status` shows which scenario is being evaluated).
@@ -348,7 +353,7 @@ def _evaluate_members(
         stopped = JobStopped("stopped before the evaluation (training complete and saved)")
         return [stopped for _ in contexts]
     trainer = batch_trainer(configs[0])
-    policies = [trainer.policy_params(s) for s in states]
+    policies = [trainer.member_policy(s) for s in states]
     outcomes: list[BaseException | None] = [None] * len(contexts)
 
     def record(index: int, write: Callable[[], None]) -> None:
@@ -361,8 +366,8 @@ def _evaluate_members(
         return all(outcome is not None for outcome in outcomes)
 
     for index, (ctx, policy) in enumerate(zip(contexts, policies, strict=True)):
-        record(index, functools.partial(_record_policy, ctx, policy))
-    scenarios = evaluate_scenarios(configs[0], policies, trainer.member_policy_apply(configs[0]))
+        record(index, functools.partial(_record_policy, ctx, policy.params))
+    scenarios = evaluate_scenarios(configs, policies, trainer.member_policy_apply)
     try:
         # Each next() evaluates one scenario: nothing is evaluated for nobody.
         while not nobody_left() and (per_member := next(scenarios, None)) is not None:
@@ -398,9 +403,9 @@ def execute_batch(
     run is a batch of one), member i through `contexts[i]`.
 
     Training is one vmapped program (`_train_batch`), resuming each member from its
-    `ctx.checkpoint_dir`. The members that finished training are then evaluated, those that
-    differ only in seed together (`_evaluate_members`), each with its own evaluation
-    protocol, policy and observation noise. A resumed attempt whose training had finished
+    `ctx.checkpoint_dir`. The members that finished training are then evaluated, those of
+    one evaluation protocol together (`_evaluate_members`), each with its own policy,
+    switches and observation noise. A resumed attempt whose training had finished
     goes straight to the evaluation (writes are idempotent, so evaluating again is
     harmless).
 
@@ -430,14 +435,14 @@ def execute_batch(
             if index not in reported:
                 report(index, err)
         return [reported[index] for index in range(len(configs))]
-    together: dict[RunConfig, list[int]] = {}
+    together: dict[EvaluationKey, list[int]] = {}
     for index, result in enumerate(trained):
         if index in reported:
             continue
         if isinstance(result, BaseException):
             report(index, result)
         else:
-            together.setdefault(dataclasses.replace(configs[index], seed=0), []).append(index)
+            together.setdefault(evaluation_key(configs[index]), []).append(index)
     for members in together.values():
         outcomes = _evaluate_members(
             [configs[i] for i in members], [contexts[i] for i in members],

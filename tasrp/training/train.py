@@ -66,6 +66,8 @@ __all__ = [
     "load_checkpoint",
     "load_policy",
     "load_policy_file",
+    "MemberPolicy",
+    "make_member_policy_apply",
     "make_policy_apply",
     "make_train",
     "policy_template",
@@ -119,6 +121,14 @@ class PolicyParams(NamedTuple):
 
     actor_params: Any
     obs_stats: RunningStats
+
+
+class MemberPolicy(NamedTuple):
+    """A run batch member's evaluation policy: its PolicyParams and its TASRP switches
+    (`TasrpSwitches` of float32 0/1 values; read only by the TASRP family)."""
+
+    params: PolicyParams
+    switches: TasrpSwitches
 
 
 class TrainingDivergedError(RuntimeError):
@@ -348,16 +358,32 @@ def make_train(config: RunConfig, env: Any = None) -> Callable[[Array], tuple[Tr
     return train
 
 
-def make_policy_apply(config: RunConfig) -> Callable[[PolicyParams, Array], Array]:
-    """Deterministic evaluation policy: (PolicyParams, obs [..., A, O]) -> mean action
-    [..., A, act] (unclipped; the environment clips).
+def make_member_policy_apply(config: RunConfig) -> Callable[[MemberPolicy, Array], Array]:
+    """Deterministic evaluation policy of any member of `config`'s run batch:
+    (MemberPolicy, obs [..., A, O]) -> mean action [..., A, act] (unclipped; the
+    environment clips), the member's TASRP switches traced as in training, so that members
+    of different switches evaluate in one vmapped program (`tasrp.training.evaluate`).
 
-    Jitted, so every caller (the trainer, `evaluate_checkpoint`) traces the same nested
-    program into an evaluation rollout and the compile cache serves them all."""
-    algorithm = build_algorithm(config)
+    Jitted, so every caller traces the same nested program into an evaluation rollout and
+    the compile cache serves them all."""
+    program_config = batch_config(config)
+
+    def policy_apply(policy: MemberPolicy, obs: Array) -> Array:
+        algorithm = build_algorithm(program_config, policy.switches)
+        params = policy.params
+        return algorithm.policy(params.actor_params, normalize(params.obs_stats, obs), obs).mean
+
+    return jax.jit(policy_apply)
+
+
+def make_policy_apply(config: RunConfig) -> Callable[[PolicyParams, Array], Array]:
+    """`make_member_policy_apply` with config's own switches: (PolicyParams, obs [..., A, O])
+    -> mean action [..., A, act] of a run of `config` (jitted)."""
+    member_apply = make_member_policy_apply(config)
+    switches = tasrp_switches(config.tasrp)
 
     def policy_apply(params: PolicyParams, obs: Array) -> Array:
-        return algorithm.policy(params.actor_params, normalize(params.obs_stats, obs), obs).mean
+        return member_apply(MemberPolicy(params, switches), obs)
 
     return jax.jit(policy_apply)
 
@@ -459,7 +485,9 @@ class Trainer:
         self._reset_envs_batch = jax.jit(jax.vmap(self.program.reset_envs))
         self._init_around_batch = jax.jit(jax.vmap(self.program.init_around))
         self._chunks: dict[tuple[int, bool], Any] = {}
-        self._policy_applies = {config.algorithm: make_policy_apply(config)}
+        self._policy_apply = make_policy_apply(config)
+        # Any member's evaluation policy (`member_policy`): one program for the batch.
+        self.member_policy_apply = make_member_policy_apply(config)
 
     @property
     def steps_per_iteration(self) -> int:
@@ -585,15 +613,13 @@ class Trainer:
     def policy_apply(self, params: PolicyParams, obs: Array) -> Array:
         """Mean action `[..., 2, 4]` for observations `[..., 2, 55]` of the trainer's config
         (jitted)."""
-        return self._policy_applies[self.config.algorithm](params, obs)
+        return self._policy_apply(params, obs)
 
-    def member_policy_apply(self, config: RunConfig) -> Callable[[PolicyParams, Array], Array]:
-        """The jitted evaluation policy of batch member `config` (its own switches)."""
-        if batch_key(config) != self.batch_key:
-            raise ValueError(f"{config.algorithm}, seed {config.seed}: not of this batch")
-        if config.algorithm not in self._policy_applies:
-            self._policy_applies[config.algorithm] = make_policy_apply(config)
-        return self._policy_applies[config.algorithm]
+    @staticmethod
+    def member_policy(state: TrainState) -> MemberPolicy:
+        """A member's evaluation policy for `member_policy_apply`: its policy parameters and
+        the switches it trained with."""
+        return MemberPolicy(Trainer.policy_params(state), state.settings.switches)
 
     def curve_rows(self, metrics: Any) -> list[tuple[int, str, float]]:
         """(env_step, metric, value) rows of one run's chunk metrics (`run_chunk`'s or
