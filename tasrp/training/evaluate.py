@@ -102,9 +102,8 @@ def _dynamics_params(env_params: EnvParams) -> EnvParams:
 
 @functools.lru_cache(maxsize=8)
 def _reset_program(env_params: EnvParams, instances: int) -> Callable[..., Any]:
-    """Jitted `(round keys [R, 2], scenario index into SCENARIOS [], noise stds [M, 4]) ->
-    Brax states [M, R * N]` (round-major) of `env_params` (`_dynamics_params`): member m's
-    episodes are everyone's, observed with noise of its own stds."""
+    """Jitted `(round keys [R, 2], scenario index into SCENARIOS [], noise stds [4]) ->
+    Brax states [R * N]` (round-major) of `env_params` (`_dynamics_params`)."""
     from tasrp.env import PursuitEnv
 
     env = PursuitEnv(env_params)
@@ -114,14 +113,17 @@ def _reset_program(env_params: EnvParams, instances: int) -> Callable[..., Any]:
         flat = instance_keys.reshape(-1, instance_keys.shape[-1])
         return jax.vmap(env.reset, in_axes=(0, None, None))(flat, scenario, noise_std)
 
-    return jax.jit(jax.vmap(reset, in_axes=(None, None, 0)))
+    return jax.jit(reset)
 
 
-@functools.lru_cache(maxsize=4)
-def _rollout_program(env_params: EnvParams, policy_apply: PolicyApply) -> Callable[..., Any]:
+@functools.lru_cache(maxsize=8)
+def _rollout_program(
+    env_params: EnvParams, policy_apply: PolicyApply, single: bool
+) -> Callable[..., Any]:
     """Jitted `(policies stacked [M, ...], states [M, B]) -> (EpisodeStats [M, B],
-    trajectories of each member's env 0 [M, ...])`: the members of a run batch (or one
-    run, M = 1) in one program, each on its own states.
+    trajectories of each member's env 0 [M, ...])`: the members of a run batch in one
+    program, each on its own states; `single` (M = 1): one run's rollout unbatched, which
+    compiles faster than a batch of one.
 
     One program for the M policies: each step's kernels cover M x B envs, which on a
     latency-bound GPU costs less than M steps of B (docs/BENCHMARKS.md
@@ -130,7 +132,15 @@ def _rollout_program(env_params: EnvParams, policy_apply: PolicyApply) -> Callab
     function) so that a worker process compiles it once for all runs and scenarios that
     share them.
     """
-    return jax.jit(jax.vmap(_rollout(env_params, policy_apply)))
+    rollout = _rollout(env_params, policy_apply)
+    if not single:
+        return jax.jit(jax.vmap(rollout))
+
+    def one(policy: Any, states: Any) -> Any:
+        result = rollout(_member(policy, 0), _member(states, 0))
+        return jax.tree.map(lambda leaf: leaf[None], result)
+
+    return jax.jit(one)
 
 
 def _rollout(env_params: EnvParams, policy_apply: PolicyApply) -> Callable[..., Any]:
@@ -171,6 +181,14 @@ def _rollout(env_params: EnvParams, policy_apply: PolicyApply) -> Callable[..., 
     return rollout
 
 
+@jax.jit
+def _members_of(states: list[Any], which: Array) -> Any:
+    """States `[M, ...]` whose member m is `states[which[m]]` (one program, not an op per
+    leaf of the Brax state)."""
+    stacked = jax.tree.map(lambda *leaves: jnp.stack(leaves), *states)
+    return jax.tree.map(lambda leaf: leaf[which], stacked)
+
+
 def _member(tree: Any, m: int) -> Any:
     """Member m of a pytree whose leaves lead with the member axis."""
     return jax.tree.map(lambda leaf: leaf[m], tree)
@@ -189,21 +207,22 @@ class ScenarioEvaluator:
     def __init__(self, config: RunConfig, policy_apply: PolicyApply) -> None:
         self.config = config
         self._dynamics = _dynamics_params(config.env)
-        self._rollout = _rollout_program(self._dynamics, policy_apply)
+        self._policy_apply = policy_apply
 
     def initial_states(self, scenario: str, noise_stds: Array | None = None) -> Any:
         """Brax states `[rounds * instances]` (round-major) that start a scenario's episodes
         under config's noise; with `noise_stds` `[M, 4]`, states `[M, rounds * instances]`,
-        member m's observed with noise of stds `noise_stds[m]`."""
+        member m's observed with noise of stds `noise_stds[m]` (one reset per distinct
+        noise: the members' episodes are the same, only their observations differ)."""
         evaluation = self.config.eval
         reset = _reset_program(self._dynamics, evaluation.instances)
-        stds = observation_noise_std(self.config.env)[None] if noise_stds is None else noise_stds
-        states = reset(
-            round_keys(evaluation.seed, scenario, evaluation.rounds, evaluation.protocol),
-            jnp.asarray(SCENARIOS.index(scenario), jnp.int32),
-            jnp.asarray(stds, jnp.float32),
-        )
-        return _member(states, 0) if noise_stds is None else states
+        keys = round_keys(evaluation.seed, scenario, evaluation.rounds, evaluation.protocol)
+        index = jnp.asarray(SCENARIOS.index(scenario), jnp.int32)
+        if noise_stds is None:
+            return reset(keys, index, observation_noise_std(self.config.env))
+        distinct, member_noise = np.unique(np.asarray(noise_stds), axis=0, return_inverse=True)
+        states = [reset(keys, index, jnp.asarray(stds, jnp.float32)) for stds in distinct]
+        return _members_of(states, jnp.asarray(member_noise.ravel(), jnp.int32))
 
     def episodes(
         self, scenario: str, policy_params: Any
@@ -224,7 +243,8 @@ class ScenarioEvaluator:
         of stds `noise_stds[m]` (`[M, 4]`), in one program: ([(EpisodeStats
         `[rounds, instances]`, path)] per member, initial states `[M, rounds * instances]`)."""
         initial = self.initial_states(scenario, noise_stds)
-        stats, path = _in_pieces(self._rollout, stacked_params, initial)
+        program = _rollout_program(self._dynamics, self._policy_apply, len(noise_stds) == 1)
+        stats, path = _in_pieces(program, stacked_params, initial)
         per_member = [
             (self._by_round(_member(stats, m)), _member(path, m))
             for m in range(len(noise_stds))
