@@ -55,6 +55,7 @@ Array = jax.Array
 
 __all__ = [
     "CheckpointError",
+    "MemberPolicy",
     "PolicyParams",
     "TracedSettings",
     "TrainState",
@@ -66,7 +67,6 @@ __all__ = [
     "load_checkpoint",
     "load_policy",
     "load_policy_file",
-    "MemberPolicy",
     "make_member_policy_apply",
     "make_policy_apply",
     "make_train",
