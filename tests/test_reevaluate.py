@@ -75,10 +75,9 @@ def test_the_runs_own_protocol_reproduces_its_recorded_rounds_and_writes_nothing
         assert row["recorded"] == {m: mine[m] for m in METRICS}
 
 
-# A committed policy trained at the paper's budget on a GPU: MAPPO of
-# experiments/calibration/full-budget-mappo.yaml (H100; validation protocol). No paper-grid
-# run has a stored policy yet; once registry/results.db holds one, it takes this place.
-COMMITTED_DB, COMMITTED_RUN = ROOT / "registry" / "calibration.db", "24"
+# A committed paper-main policy trained at the paper's budget on a GPU: TASRP seed 0, a member
+# of paper-ablation's batch of 14 (H100 and H200; evaluated on the H100 in that batch).
+COMMITTED_DB, COMMITTED_RUN = ROOT / "registry" / "results.db", "5"
 # A re-evaluation on another device runs the same episodes with other float rounding, which
 # over up to 1,000 steps turns a few episodes' outcomes (5 of 512 measured: docs/evaluation.md
 # "Re-evaluation"): each rate within 10 episodes of the round's 512, collisions within 3.
