@@ -336,33 +336,33 @@ CLAIMS: tuple[Claim, ...] = (
         best_under_noise,
     ),
     Claim(
-        "ablation-teacher", "Table 10 (sec. 5.4)",
+        "ablation-teacher", "Table 10 (sec. 5.6)",
         "Removing the goal-oriented teacher collapses task success.",
         f"success without the teacher below {COLLAPSE_FRACTION:g} x full TASRP's in each "
         "scenario",
         ablation_comparison("success_rate", [NO_TEACHER], _collapsed(NO_TEACHER)),
     ),
     Claim(
-        "ablation-residual", "Table 10 (sec. 5.4)",
+        "ablation-residual", "Table 10 (sec. 5.6)",
         "Removing the dual-head residual collapses task success.",
         f"success without the dual-head residual below {COLLAPSE_FRACTION:g} x full "
         "TASRP's in each scenario",
         ablation_comparison("success_rate", [NO_RESIDUAL], _collapsed(NO_RESIDUAL)),
     ),
     Claim(
-        "ablation-gate", "Table 10 (sec. 5.4)",
+        "ablation-gate", "Table 10 (sec. 5.6)",
         "Removing risk gating raises the obstacle crash rate.",
         "obstacle crash rate without gating above full TASRP's in each scenario",
         ablation_comparison("obstacle_crash_rate", [NO_GATE], _raised(NO_GATE)),
     ),
     Claim(
-        "ablation-cost", "Table 10 (sec. 5.4)",
+        "ablation-cost", "Table 10 (sec. 5.6)",
         "Removing the safety-cost critic raises the obstacle crash rate.",
         "obstacle crash rate without the cost critic above full TASRP's in each scenario",
         ablation_comparison("obstacle_crash_rate", [NO_COST], _raised(NO_COST)),
     ),
     Claim(
-        "ablation-joint-safety", "Table 10 (sec. 5.4)",
+        "ablation-joint-safety", "Table 10 (sec. 5.6)",
         "Removing gating and the cost critic together deteriorates safety more broadly than "
         "removing either alone.",
         "without both: obstacle and boundary crash rates above each single removal's in "
@@ -370,7 +370,7 @@ CLAIMS: tuple[Claim, ...] = (
         joint_removal_broader,
     ),
     Claim(
-        "ablation-joint-success", "Table 10 (sec. 5.4)",
+        "ablation-joint-success", "Table 10 (sec. 5.6)",
         "Removing gating and the cost critic together does not collapse task success.",
         f"success without both at least {COLLAPSE_FRACTION:g} x full TASRP's in each scenario",
         ablation_comparison("success_rate", [NO_GATE_NO_COST], _not_collapsed(NO_GATE_NO_COST)),
