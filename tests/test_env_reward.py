@@ -134,27 +134,31 @@ def test_the_env_hands_the_reward_the_progress_its_episode_was_paid():
 
     params = EnvParams(failure_forfeits_progress=True, episode_actions=200)
     pursuit = PursuitEnv(params)
-    state = jax.vmap(pursuit.reset)(jax.random.split(jax.random.PRNGKey(3), 4))
+    state = jax.jit(jax.vmap(pursuit.reset))(jax.random.split(jax.random.PRNGKey(3), 4))
     dash = jnp.array([[1.0, 0.0, 0.3, 0.0]] * 2)  # full thrust, pitched: it leaves fast
     step = jax.jit(jax.vmap(lambda s: pursuit.transition(s, dash)[0]))
-    paid = np.zeros(4)  # progress summed from the positions, per env
+
+    @jax.jit
+    @jax.vmap
+    def by_hand(before, after, paid):
+        """task_reward on one env's step from its positions, and the progress it pays."""
+        d0 = jnp.linalg.norm(before["target_pos"][None] - before["uav_pos"], axis=-1)
+        d1 = jnp.linalg.norm(after["target_pos"][None] - after["uav_pos"], axis=-1)
+        expected = task_reward(d0, d1, teammate_distance(after["uav_pos"]), after["failure"],
+                               after["uav_angvel"], dash[:, 0], params, paid)
+        return expected, params.reward_progress * (d0.min() - d1.min())
+
+    paid = np.zeros(4, np.float32)  # progress summed from the positions, per env
     live = np.ones(4, bool)
     failures = 0
     for _ in range(200):
         before = state.info
         state = step(state)
-        after = state.info
-        for env in np.flatnonzero(live):
-            d0 = np.linalg.norm(before["target_pos"][env][None] - before["uav_pos"][env], axis=-1)
-            d1 = np.linalg.norm(after["target_pos"][env][None] - after["uav_pos"][env], axis=-1)
-            expected = task_reward(
-                jnp.asarray(d0), jnp.asarray(d1), teammate_distance(after["uav_pos"][env]),
-                after["failure"][env], after["uav_angvel"][env], dash[:, 0], params,
-                jnp.asarray(paid[env], jnp.float32),
-            )
-            np.testing.assert_allclose(state.reward[env], expected, rtol=1e-4, atol=1e-5)
-            paid[env] += params.reward_progress * (d0.min() - d1.min())
-            failures += int(after["failure"][env])
+        expected, progress = by_hand(before, state.info, jnp.asarray(paid))
+        np.testing.assert_allclose(np.asarray(state.reward)[live], np.asarray(expected)[live],
+                                   rtol=1e-4, atol=1e-5)
+        paid = np.where(live, paid + np.asarray(progress), paid)
+        failures += int(np.asarray(state.info["failure"])[live].sum())
         live &= ~np.asarray(state.done > 0)
         if not live.any():
             break

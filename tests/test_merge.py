@@ -79,13 +79,14 @@ def test_merge_copies_done_runs_with_their_results_once(source, tmp_path):
     report = load_report_data(f"sqlite:///{target}", artifact_root=project)
     assert len(report.trajectories) == 6 and not report.trajectory_problems
     # the merged run's policy, found by its relative path, re-evaluates to its record
-    # (the suite's environment: its XLA flags are those the smoke run was evaluated under)
-    evaluated = run_tasrp("evaluate", "1", "--db", "registry/results.db", "--rounds", "1",
-                          "--json", cwd=project, timeout=900)
+    # (the suite's environment: its XLA flags are those the smoke run was evaluated under;
+    # the recorded protocol's programs are the smoke run's, in the suite's compile cache)
+    evaluated = run_tasrp("evaluate", "1", "--db", "registry/results.db", "--json",
+                          cwd=project, timeout=900)
     assert evaluated.returncode == 0, evaluated.stderr[-3000:]
     result = json.loads(evaluated.stdout)
     assert Path(result["policy"]).resolve() in {p.resolve() for p in policies}
-    assert [r["comparison"] for r in result["rows"]] == ["equal"] * 3
+    assert [r["comparison"] for r in result["rows"]] == ["equal"] * 6
 
     again = tasrp(*args, cwd=project)
     assert again.returncode == 0, again.stderr
