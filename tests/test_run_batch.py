@@ -151,8 +151,6 @@ def test_a_batch_member_trains_as_the_same_run_alone(trainer, batch_run):
             rtol=1e-4,
             atol=1e-5,
         )
-    # A batch splits into its members and stacks back to itself, bit for bit.
-    assert same_tree(Trainer.stack_members(members), batch)
     # The noise member starts from the seed member's layouts (same key) with noisy
     # observations of them.
     seed, noisy = Trainer.member_states(trainer.init_batch(list(MEMBERS[:2])))

@@ -166,6 +166,25 @@ def test_the_next_step_recomputes_all_physics_a_checkpoint_drops(trainer):
     assert len(gzip.compress(state_to_bytes(envs))) < full
 
 
+def test_vmapped_seeds_equal_the_seeds_run_one_by_one(trainer):
+    keys = jnp.stack([seed_key(11), seed_key(12)])
+    batch, metrics = trainer.run_chunk_batch(trainer.init_batch([trainer.config] * 2, keys), 2)
+    assert metrics["learner"]["actor_loss"].shape == (2, 2)
+    for index, state in enumerate(Trainer.member_states(batch)):
+        single, single_metrics = trainer.run_chunk(trainer.init(keys[index]), 2)
+        for got, want in zip(
+            jax.tree_util.tree_leaves(state), jax.tree_util.tree_leaves(single), strict=True
+        ):
+            np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=2e-5, atol=2e-6)
+        np.testing.assert_allclose(
+            trainer.member_metrics(metrics, index, trainer.config)["learner"]["value_loss"],
+            single_metrics["learner"]["value_loss"],
+            rtol=1e-4,
+        )
+    restacked = Trainer.stack_members(Trainer.member_states(batch))
+    assert leaves_equal(restacked, batch)
+
+
 def poison(state, path=("params", "tracking", "kernel")):
     params = state.learner.actor_params
     leaf = params
