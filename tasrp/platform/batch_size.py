@@ -25,10 +25,11 @@ from tasrp.config import RunConfig, batch_config
 
 # The paper's largest batch: TASRP and its five ablations x 3 seeds, and noisy TASRP x 3.
 MAX_AUTO_BATCH = 21
-# A run's device memory as a multiple of its TrainState's bytes: XLA's memory analysis of
-# one chunk on the CPU (docs/BENCHMARKS.md batch_memory_estimate_cpu), to be replaced by the
-# GPU's measured peak per member.
-PEAK_PER_STATE_BYTES = 18.4
+# A run's device memory as a multiple of its TrainState's bytes: the compiled chunk's bytes
+# per member on an H100 for a TASRP batch of one, the largest per member of the batches of
+# 1-21 measured (docs/BENCHMARKS.md batch_throughput_gpu, batch_memory_estimate_cpu), so a
+# larger batch is overestimated (by up to half), never under.
+PEAK_PER_STATE_BYTES = 48.7
 
 
 def state_bytes(config: RunConfig) -> int:
