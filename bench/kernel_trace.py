@@ -1,0 +1,311 @@
+"""Where the device's time goes in a run batch's chunk (issue 31, "A faster update").
+
+For each ALGORITHM:SIZE of `--family` (the paper grids' members, as `bench.batch_throughput`
+takes them) the worker's own chunk program (`Trainer.chunk_function(chunk, batched=True)`) is
+compiled with its rollout, build_batch and update under named scopes (in this process only:
+a scope is metadata, the arithmetic is the worker's), run once untimed, then once under
+`jax.profiler`. Each kernel of the trace is joined through its `hlo_op` to the compiled HLO
+instruction it runs (its op_name gives the stage and the module scope) and the chunk is summed up:
+
+* wall_ms (the traced call), busy_ms (the union of the kernels' intervals), busy_share;
+* kernels per iteration and their mean length;
+* per stage (rollout, build_batch, update, other): kernels, busy ms and span ms per
+  iteration (span: first to last kernel of each stretch of the stage, gaps included);
+* inside the update: ms per iteration by kind of kernel (gemm, copy, gather/scatter,
+  reduce, other fusion) and the instructions and module scopes that take the most.
+
+On the CPU (tests) the "kernels" are XLA's thunks on the host threads. The persistent
+compilation cache is off here: a program a worker cached would bring the worker's metadata,
+without the stage names.
+
+    python -m bench.kernel_trace --family tasrp:7 macpo:3 --chunk 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import dataclasses
+import re
+import tempfile
+import time
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any, NamedTuple
+from unittest import mock
+
+import jax
+
+import tasrp  # noqa: F401  (sets the CPU XLA flag before the jax backend starts)
+from bench.batch_throughput import family_members, parse_family
+from bench.common import provenance, write_result
+from tasrp.training import train as train_module
+from tasrp.training.train import Trainer
+
+STAGES = ("rollout", "build_batch", "update")
+TOP = 25
+_INSTRUCTION = re.compile(r"^\s*(?:ROOT\s+)?%?([\w.\-]+)\s*=\s*(.*)$")
+_OP_NAME = re.compile(r'op_name="([^"]*)"')
+_LOOP_SCOPES = {"while", "body", "cond", "closed_call", "vmap()"}
+
+
+class Instruction(NamedTuple):
+    """What the compiled HLO says about one instruction (a kernel's `hlo_op`)."""
+
+    kind: str
+    stage: str
+    op_name: str
+    scope: str
+
+
+class Kernel(NamedTuple):
+    """One device activity of the trace: its hlo_op, start and length (ns)."""
+
+    hlo_op: str
+    start_ns: float
+    duration_ns: float
+
+
+def _scoped(name: str, fn: Callable) -> Callable:
+    def run(*args: Any, **kwargs: Any) -> Any:
+        with jax.named_scope(name):
+            return fn(*args, **kwargs)
+
+    return run
+
+
+def _stage_scopes() -> list[Any]:
+    """Patches that put the trainer's three stages under named scopes."""
+    build_algorithm = train_module.build_algorithm
+
+    def scoped_algorithm(*args: Any, **kwargs: Any) -> Any:
+        algorithm = build_algorithm(*args, **kwargs)
+        return dataclasses.replace(algorithm, update=_scoped("update", algorithm.update))
+
+    return [
+        mock.patch.object(train_module, "collect_rollout",
+                          _scoped("rollout", train_module.collect_rollout)),
+        mock.patch.object(train_module, "build_batch",
+                          _scoped("build_batch", train_module.build_batch)),
+        mock.patch.object(train_module, "build_algorithm", scoped_algorithm),
+    ]
+
+
+def kind_of(name: str, text: str) -> str:
+    """The kind of work an HLO instruction (`name = text`) launches."""
+    lowered = f"{name} {text}".lower()
+    if "gemm" in lowered or "cublas" in lowered or " dot(" in lowered or "convolution" in lowered:
+        return "gemm"
+    for kind in ("gather", "scatter"):
+        if kind in name.lower():
+            return "gather/scatter"
+    if "transpose" in name.lower() or "copy" in name.lower():
+        return "copy"
+    if "reduce" in name.lower():
+        return "reduce"
+    return "other"
+
+
+def scope_of(op_name: str) -> str:
+    """The op_name without the program, loop and stage levels and without its primitive:
+    the module path that issued it, e.g. `transpose(jvp(ValueCritic))/torso/Dense_1`."""
+    parts = [p for p in op_name.split("/")[:-1] if p not in _LOOP_SCOPES]
+    for stage in STAGES:
+        if stage in parts:
+            parts = parts[parts.index(stage) + 1:]
+    return "/".join(p for p in parts if not p.startswith("jit(run")) or "(top level)"
+
+
+def parse_hlo(text: str) -> dict[str, Instruction]:
+    """instruction name -> Instruction, for every instruction of the optimised HLO text."""
+    instructions = {}
+    for line in text.splitlines():
+        match = _INSTRUCTION.match(line)
+        if not match:
+            continue
+        name, rest = match.groups()
+        match_name = _OP_NAME.search(rest)
+        op_name = match_name.group(1) if match_name else ""
+        scopes = op_name.split("/")
+        stage = next((s for s in STAGES if s in scopes), "other")
+        instructions[name] = Instruction(kind_of(name, rest), stage, op_name, scope_of(op_name))
+    return instructions
+
+
+def device_kernels(xspace_path: Path) -> tuple[list[Kernel], list[str]]:
+    """The trace's device kernels (each GPU plane's stream lines; on the CPU the host
+    events that carry an hlo_op) and the names of the lines they came from."""
+    from jax.profiler import ProfileData
+
+    profile = ProfileData.from_file(str(xspace_path))
+    planes = [p for p in profile.planes if p.name.startswith("/device:")]
+    on_host = not planes
+    if on_host:
+        planes = [p for p in profile.planes if p.name == "/host:CPU"]
+    kernels, lines = [], set()
+    for plane in planes:
+        for line in plane.lines:
+            if not on_host and line.name.startswith("XLA"):  # derived lines repeat the kernels
+                continue
+            for event in line.events:
+                stats = dict(event.stats)
+                hlo_op = stats.get("hlo_op")
+                if hlo_op is None and on_host:
+                    continue
+                kernels.append(Kernel(str(hlo_op or event.name), event.start_ns,
+                                      event.duration_ns))
+                lines.add(f"{plane.name}|{line.name}")
+    return kernels, sorted(lines)
+
+
+def busy_ns(kernels: Iterable[Kernel]) -> float:
+    """Length of the union of the kernels' intervals."""
+    total, end = 0.0, float("-inf")
+    for kernel in sorted(kernels, key=lambda k: k.start_ns):
+        start, stop = kernel.start_ns, kernel.start_ns + kernel.duration_ns
+        if start > end:
+            total += stop - start
+            end = stop
+        elif stop > end:
+            total += stop - end
+            end = stop
+    return total
+
+
+def stage_spans_ns(kernels: list[Kernel], stage_of: Callable[[Kernel], str]) -> dict[str, float]:
+    """Per stage, the time from the first to the last kernel of each of its stretches on
+    the timeline (kernels of one stage in a row), summed: its share of the wall, gaps
+    between its kernels included."""
+    spans: collections.Counter[str] = collections.Counter()
+    stage, first, last = None, 0.0, 0.0
+    for kernel in sorted(kernels, key=lambda k: k.start_ns):
+        this = stage_of(kernel)
+        if this != stage:
+            if stage is not None:
+                spans[stage] += last - first
+            stage, first, last = this, kernel.start_ns, kernel.start_ns
+        last = max(last, kernel.start_ns + kernel.duration_ns)
+    if stage is not None:
+        spans[stage] += last - first
+    return dict(spans)
+
+
+def summarise(
+    kernels: list[Kernel], hlo: dict[str, Instruction], iterations: int, wall_s: float
+) -> dict[str, Any]:
+    """The row of one traced chunk of `iterations` iterations (times per iteration in ms)."""
+    unknown = Instruction("other", "other", "", "?")
+    per_iteration = 1e-6 / iterations
+    busy = busy_ns(kernels)
+    def stage_of(kernel: Kernel) -> str:
+        return hlo.get(kernel.hlo_op, unknown).stage
+
+    by_stage: dict[str, list[Kernel]] = collections.defaultdict(list)
+    for kernel in kernels:
+        by_stage[stage_of(kernel)].append(kernel)
+    spans = stage_spans_ns(kernels, stage_of)
+    update = by_stage.get("update", [])
+    kinds: collections.Counter[str] = collections.Counter()
+    by_op: collections.Counter[str] = collections.Counter()
+    by_scope: collections.Counter[str] = collections.Counter()
+    for kernel in update:
+        instruction = hlo.get(kernel.hlo_op, unknown)
+        kinds[instruction.kind] += kernel.duration_ns
+        by_op[kernel.hlo_op] += kernel.duration_ns
+        by_scope[instruction.scope] += kernel.duration_ns
+    counts = collections.Counter(k.hlo_op for k in update)
+    return {
+        "wall_ms": 1e3 * wall_s / iterations,
+        "busy_ms": busy * per_iteration,
+        "busy_share": busy / (1e9 * wall_s) if wall_s else None,
+        "kernels": len(kernels) / iterations,
+        "mean_kernel_us": 1e-3 * sum(k.duration_ns for k in kernels) / max(len(kernels), 1),
+        "matched_share": sum(k.hlo_op in hlo for k in kernels) / max(len(kernels), 1),
+        "stages": {
+            stage: {
+                "kernels": len(members) / iterations,
+                "busy_ms": busy_ns(members) * per_iteration,
+                "span_ms": spans.get(stage, 0.0) * per_iteration,
+            }
+            for stage, members in sorted(by_stage.items())
+        },
+        "update_kinds_ms": {kind: ns * per_iteration for kind, ns in kinds.most_common()},
+        "update_top_ops": [
+            {
+                "hlo_op": op,
+                "ms": ns * per_iteration,
+                "calls": counts[op] / iterations,
+                "kind": hlo.get(op, unknown).kind,
+                                "scope": hlo.get(op, unknown).scope,
+            }
+            for op, ns in by_op.most_common(TOP)
+        ],
+        "update_top_scopes_ms": {src: ns * per_iteration for src, ns in by_scope.most_common(TOP)},
+    }
+
+
+def trace_family(lead: str, size: int, experiments: Path, num_envs: int | None,
+                 chunk: int, trace_dir: Path) -> dict[str, Any]:
+    """Compile, warm up and trace one chunk of the batch of `size` of `lead`'s family."""
+    configs = family_members(lead, experiments, num_envs)[:size]
+    if len(configs) < size:
+        raise SystemExit(f"{lead}: batch {size} asked, the paper grids hold {len(configs)}")
+    trainer = Trainer(configs[0])
+    patches = _stage_scopes()
+    for patch in patches:
+        patch.start()
+    try:
+        start = time.perf_counter()
+        compiled = trainer.chunk_function(chunk, batched=True).lower(
+            trainer.state_template(size)).compile()
+        compile_s = time.perf_counter() - start
+    finally:
+        for patch in patches:
+            patch.stop()
+    hlo = parse_hlo(compiled.as_text())
+    state = trainer.init_batch(configs)
+    state, _ = jax.block_until_ready(compiled(state))
+    log_dir = trace_dir / f"{lead}-{size}"
+    jax.profiler.start_trace(str(log_dir))
+    start = time.perf_counter()
+    state, _ = jax.block_until_ready(compiled(state))
+    wall_s = time.perf_counter() - start
+    jax.profiler.stop_trace()
+    kernels, lines = device_kernels(next(log_dir.rglob("*.xplane.pb")))
+    return {
+        "family": lead,
+        "batch": size,
+        "num_envs": configs[0].train.num_envs,
+        "chunk": chunk,
+        "compile_s": compile_s,
+        "env_steps_per_s": size * trainer.steps_per_iteration * chunk / wall_s,
+        **summarise(kernels, hlo, chunk, wall_s),
+        "trace_lines": lines[:20],
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument(
+        "--family", type=parse_family, nargs="+", default=[("tasrp", [7])],
+        help="a batch key's lead algorithm and the batch sizes, e.g. tasrp:7 macpo:3",
+    )
+    parser.add_argument("--num-envs", type=int, default=None, help="default: the grids' 1,024")
+    parser.add_argument("--chunk", type=int, default=5, help="iterations in the traced call")
+    parser.add_argument("--experiments", type=Path, default=Path("experiments"))
+    parser.add_argument("--name", default="kernel_trace")
+    args = parser.parse_args()
+    if args.chunk < 1:
+        parser.error("--chunk must be >= 1")
+    jax.config.update("jax_enable_compilation_cache", False)
+    result: dict[str, Any] = {**provenance(), "benchmark": "kernel_trace", "rows": []}
+    with tempfile.TemporaryDirectory() as trace_dir:
+        for lead, sizes in args.family:
+            for size in sizes:
+                result["rows"].append(trace_family(
+                    lead, size, args.experiments, args.num_envs, args.chunk, Path(trace_dir)))
+                write_result(args.name, result)  # after every row: a cut command keeps them
+
+
+if __name__ == "__main__":
+    main()
