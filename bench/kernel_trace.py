@@ -144,9 +144,10 @@ def device_kernels(xspace_path: Path) -> tuple[list[Kernel], list[str]]:
         planes = [p for p in profile.planes if p.name == "/host:CPU"]
     kernels, lines = [], set()
     for plane in planes:
-        for line in plane.lines:
-            if not on_host and line.name.startswith("XLA"):  # derived lines repeat the kernels
-                continue
+        # A device plane's kernels are on its stream lines; lines derived from them (XLA
+        # modules and ops, steps) would count each kernel again.
+        streams = [line for line in plane.lines if line.name.startswith("Stream")]
+        for line in plane.lines if on_host or not streams else streams:
             for event in line.events:
                 stats = dict(event.stats)
                 hlo_op = stats.get("hlo_op")

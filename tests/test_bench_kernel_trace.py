@@ -1,9 +1,19 @@
-"""bench.kernel_trace's accounting: HLO instructions to stages and module scopes, the union
-of kernel intervals, the stages' stretches on the timeline, on a hand-built trace."""
+"""bench.kernel_trace's accounting: HLO instructions to stages and module scopes, a device
+plane's kernels taken once from its stream lines, the union of kernel intervals, the stages'
+stretches on the timeline, on hand-built HLO and traces."""
 
 import pytest
+from jax.profiler import ProfileData
 
-from bench.kernel_trace import Kernel, busy_ns, parse_hlo, scope_of, stage_spans_ns, summarise
+from bench.kernel_trace import (
+    Kernel,
+    busy_ns,
+    device_kernels,
+    parse_hlo,
+    scope_of,
+    stage_spans_ns,
+    summarise,
+)
 
 LOOP = "jit(run)/vmap()/while/body/closed_call"
 
@@ -72,3 +82,34 @@ def test_a_summary_is_per_iteration_and_attributes_the_update():
     assert row["update_kinds_ms"] == pytest.approx({"gemm": 4.0, "gather/scatter": 1.0})
     top = row["update_top_ops"][0]
     assert (top["hlo_op"], top["ms"], top["calls"]) == ("custom-call.7", pytest.approx(4.0), 2)
+
+
+GPU_TRACE = """
+planes {
+  id: 1 name: "/device:GPU:0"
+  lines { id: 1 name: "Stream #7(compute)" timestamp_ns: 100
+    events { metadata_id: 1 offset_ps: 1000000 duration_ps: 5000000
+             stats { metadata_id: 1 str_value: "custom-call.7" } }
+    events { metadata_id: 2 offset_ps: 9000000 duration_ps: 1000000 }
+  }
+  lines { id: 2 name: "XLA Ops" timestamp_ns: 100
+    events { metadata_id: 1 offset_ps: 1000000 duration_ps: 5000000 } }
+  event_metadata { key: 1 value { id: 1 name: "sm90_xmma_gemm_kernel" } }
+  event_metadata { key: 2 value { id: 2 name: "MemcpyD2D" } }
+  stat_metadata { key: 1 value { id: 1 name: "hlo_op" } }
+}
+planes { id: 2 name: "/host:CPU"
+  lines { id: 1 name: "python" events { metadata_id: 1 offset_ps: 0 duration_ps: 9 } }
+  event_metadata { key: 1 value { id: 1 name: "PjitFunction(run)" } }
+}
+"""
+
+
+def test_a_device_planes_kernels_come_once_from_its_streams(tmp_path):
+    path = tmp_path / "trace.xplane.pb"
+    path.write_bytes(ProfileData.text_proto_to_serialized_xspace(GPU_TRACE))
+    kernels, lines = device_kernels(path)
+    # The derived "XLA Ops" line repeats the gemm and the host plane is left out; an
+    # activity without an hlo_op (a copy) keeps its own name.
+    assert kernels == [Kernel("custom-call.7", 1100.0, 5000.0), Kernel("MemcpyD2D", 9100.0, 1000.0)]
+    assert lines == ["/device:GPU:0|Stream #7(compute)"]
