@@ -52,6 +52,12 @@ def family_members(lead: str, experiments: Path, num_envs: int | None) -> list[R
     return configs
 
 
+def require_members(lead: str, size: int, configs: list[RunConfig]) -> None:
+    """Exit with one line when a batch of `size` asks more members than `configs` holds."""
+    if size > len(configs):
+        raise SystemExit(f"{lead}: batch {size} asked, the paper grids hold {len(configs)}")
+
+
 def program_bytes(compiled: Any) -> int | None:
     """XLA's memory for one call of `compiled`: arguments + outputs + temporaries - aliased."""
     try:
@@ -73,8 +79,7 @@ def measure_family(
     threads: int,
 ) -> Iterator[dict[str, Any]]:
     """One row per batch size of `lead`'s family, yielded as each is measured."""
-    if max(sizes) > len(configs):
-        raise SystemExit(f"{lead}: batch {max(sizes)} asked, the paper grids hold {len(configs)}")
+    require_members(lead, max(sizes), configs)
     trainer = Trainer(configs[0])
     function = trainer.chunk_function(chunk, batched=True)
     pieces = Pieces(repeats, threads)

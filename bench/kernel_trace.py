@@ -25,11 +25,12 @@ from __future__ import annotations
 
 import argparse
 import collections
+import contextlib
 import dataclasses
 import re
 import tempfile
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any, NamedTuple
 from unittest import mock
@@ -37,7 +38,7 @@ from unittest import mock
 import jax
 
 import tasrp  # noqa: F401  (sets the CPU XLA flag before the jax backend starts)
-from bench.batch_throughput import family_members, parse_family
+from bench.batch_throughput import family_members, parse_family, require_members
 from bench.common import provenance, write_result
 from tasrp.training import train as train_module
 from tasrp.training.train import Trainer
@@ -74,34 +75,35 @@ def _scoped(name: str, fn: Callable) -> Callable:
     return run
 
 
-def _stage_scopes() -> list[Any]:
-    """Patches that put the trainer's three stages under named scopes."""
+@contextlib.contextmanager
+def _stage_scopes() -> Iterator[None]:
+    """The trainer's three stages under named scopes while the program is traced."""
     build_algorithm = train_module.build_algorithm
 
     def scoped_algorithm(*args: Any, **kwargs: Any) -> Any:
         algorithm = build_algorithm(*args, **kwargs)
         return dataclasses.replace(algorithm, update=_scoped("update", algorithm.update))
 
-    return [
+    with (
         mock.patch.object(train_module, "collect_rollout",
                           _scoped("rollout", train_module.collect_rollout)),
         mock.patch.object(train_module, "build_batch",
                           _scoped("build_batch", train_module.build_batch)),
         mock.patch.object(train_module, "build_algorithm", scoped_algorithm),
-    ]
+    ):
+        yield
 
 
 def kind_of(name: str, text: str) -> str:
     """The kind of work an HLO instruction (`name = text`) launches."""
-    lowered = f"{name} {text}".lower()
-    if "gemm" in lowered or "cublas" in lowered or " dot(" in lowered or "convolution" in lowered:
+    whole, name = f"{name} {text}".lower(), name.lower()
+    if any(word in whole for word in ("gemm", "cublas", " dot(", "convolution")):
         return "gemm"
-    for kind in ("gather", "scatter"):
-        if kind in name.lower():
-            return "gather/scatter"
-    if "transpose" in name.lower() or "copy" in name.lower():
+    if "gather" in name or "scatter" in name:
+        return "gather/scatter"
+    if "transpose" in name or "copy" in name:
         return "copy"
-    if "reduce" in name.lower():
+    if "reduce" in name:
         return "reduce"
     return "other"
 
@@ -147,7 +149,7 @@ def device_kernels(xspace_path: Path) -> tuple[list[Kernel], list[str]]:
         # A device plane's kernels are on its stream lines; lines derived from them (XLA
         # modules and ops, steps) would count each kernel again.
         streams = [line for line in plane.lines if line.name.startswith("Stream")]
-        for line in plane.lines if on_host or not streams else streams:
+        for line in streams or plane.lines:
             for event in line.events:
                 stats = dict(event.stats)
                 hlo_op = stats.get("hlo_op")
@@ -163,13 +165,9 @@ def busy_ns(kernels: Iterable[Kernel]) -> float:
     """Length of the union of the kernels' intervals."""
     total, end = 0.0, float("-inf")
     for kernel in sorted(kernels, key=lambda k: k.start_ns):
-        start, stop = kernel.start_ns, kernel.start_ns + kernel.duration_ns
-        if start > end:
-            total += stop - start
-            end = stop
-        elif stop > end:
-            total += stop - end
-            end = stop
+        stop = kernel.start_ns + kernel.duration_ns
+        total += max(0.0, stop - max(kernel.start_ns, end))
+        end = max(end, stop)
     return total
 
 
@@ -196,21 +194,22 @@ def summarise(
 ) -> dict[str, Any]:
     """The row of one traced chunk of `iterations` iterations (times per iteration in ms)."""
     unknown = Instruction("other", "other", "", "?")
+
+    def instruction_of(kernel: Kernel) -> Instruction:
+        return hlo.get(kernel.hlo_op, unknown)
+
     per_iteration = 1e-6 / iterations
     busy = busy_ns(kernels)
-    def stage_of(kernel: Kernel) -> str:
-        return hlo.get(kernel.hlo_op, unknown).stage
-
     by_stage: dict[str, list[Kernel]] = collections.defaultdict(list)
     for kernel in kernels:
-        by_stage[stage_of(kernel)].append(kernel)
-    spans = stage_spans_ns(kernels, stage_of)
+        by_stage[instruction_of(kernel).stage].append(kernel)
+    spans = stage_spans_ns(kernels, lambda kernel: instruction_of(kernel).stage)
     update = by_stage.get("update", [])
     kinds: collections.Counter[str] = collections.Counter()
     by_op: collections.Counter[str] = collections.Counter()
     by_scope: collections.Counter[str] = collections.Counter()
     for kernel in update:
-        instruction = hlo.get(kernel.hlo_op, unknown)
+        instruction = instruction_of(kernel)
         kinds[instruction.kind] += kernel.duration_ns
         by_op[kernel.hlo_op] += kernel.duration_ns
         by_scope[instruction.scope] += kernel.duration_ns
@@ -237,7 +236,7 @@ def summarise(
                 "ms": ns * per_iteration,
                 "calls": counts[op] / iterations,
                 "kind": hlo.get(op, unknown).kind,
-                                "scope": hlo.get(op, unknown).scope,
+                "scope": hlo.get(op, unknown).scope,
             }
             for op, ns in by_op.most_common(TOP)
         ],
@@ -248,21 +247,15 @@ def summarise(
 def trace_family(lead: str, size: int, experiments: Path, num_envs: int | None,
                  chunk: int, trace_dir: Path) -> dict[str, Any]:
     """Compile, warm up and trace one chunk of the batch of `size` of `lead`'s family."""
-    configs = family_members(lead, experiments, num_envs)[:size]
-    if len(configs) < size:
-        raise SystemExit(f"{lead}: batch {size} asked, the paper grids hold {len(configs)}")
+    configs = family_members(lead, experiments, num_envs)
+    require_members(lead, size, configs)
+    configs = configs[:size]
     trainer = Trainer(configs[0])
-    patches = _stage_scopes()
-    for patch in patches:
-        patch.start()
-    try:
-        start = time.perf_counter()
-        compiled = trainer.chunk_function(chunk, batched=True).lower(
-            trainer.state_template(size)).compile()
-        compile_s = time.perf_counter() - start
-    finally:
-        for patch in patches:
-            patch.stop()
+    start = time.perf_counter()
+    with _stage_scopes():
+        lowered = trainer.chunk_function(chunk, batched=True).lower(trainer.state_template(size))
+    compiled = lowered.compile()
+    compile_s = time.perf_counter() - start
     hlo = parse_hlo(compiled.as_text())
     state = trainer.init_batch(configs)
     state, _ = jax.block_until_ready(compiled(state))
