@@ -94,6 +94,42 @@ def test_merge_copies_done_runs_with_their_results_once(source, tmp_path):
     assert counts(target, "evaluations") == counts(source / "results.db", "evaluations")
 
 
+def test_a_queued_run_replaced_by_its_finished_copy_stays_in_its_grids(source, tmp_path):
+    """The target queued the smoke runs under another grid (paper-main queues TASRP's runs,
+    paper-noise trains them): the finished runs join both grids, once each. A run already
+    done in the target joins a grid the source added later."""
+    project = tmp_path / "project"
+    project.mkdir()
+    smoke = (ROOT / "experiments/smoke.yaml").read_text()
+    for name, folder in (("smoke-other", project), ("smoke-third", source)):
+        (folder / f"{name}.yaml").write_text(smoke.replace("name: smoke\n", f"name: {name}\n"))
+    queued = tasrp("run", "smoke-other.yaml", "--db", "t.db", "--queue-only", cwd=project)
+    assert queued.returncode == 0, queued.stderr
+    args = ("db", "merge", str(source / "results.db"), "--into", "t.db",
+            "--source-checkpoints", str(source / "checkpoints"), "--artifacts", "artifacts")
+
+    def members() -> list[tuple[str, str, int]]:
+        with sqlite3.connect(project / "t.db") as connection:
+            assert connection.execute("SELECT count(*) FROM runs").fetchone()[0] == 2
+            return connection.execute(
+                "SELECT e.name, r.status, count(*) FROM experiment_runs m "
+                "JOIN experiments e ON e.id = m.experiment_id JOIN runs r ON r.id = m.run_id "
+                "GROUP BY e.name, r.status ORDER BY e.name"
+            ).fetchall()
+
+    merged = tasrp(*args, cwd=project)
+    assert merged.returncode == 0, merged.stderr
+    assert "2 run(s) merged" in merged.stdout
+    assert members() == [("smoke", "done", 2), ("smoke-other", "done", 2)]
+    third = tasrp("run", "smoke-third.yaml", "--db", "results.db", "--queue-only", cwd=source)
+    assert third.returncode == 0, third.stderr
+    again = tasrp(*args, cwd=project)
+    assert again.returncode == 0, again.stderr
+    assert "0 run(s) merged" in again.stdout and "2 already there" in again.stdout
+    assert members() == [("smoke", "done", 2), ("smoke-other", "done", 2),
+                         ("smoke-third", "done", 2)]
+
+
 def test_merge_leaves_unfinished_runs_behind(source, tmp_path):
     queued = tasrp("run", str(ROOT / "experiments/quickstart.yaml"), "--db", "results.db",
                    "--queue-only", cwd=source)

@@ -11,10 +11,11 @@ most of each is env state): the policy file is what a merged run keeps to be re-
 
 A run is identified by its config hash. A done run already in the target is left alone, so
 merging the same source twice changes nothing; a target run that is not done (queued by a
-local `tasrp run`, say) is replaced by the source's finished one. A source may lack the files
-of a run that is already done in the target (a device state pruned after it was merged,
-scripts/device_state.py `prune`): such a run is left alone as well; any other missing file
-refuses the merge before anything is written.
+local `tasrp run`, say) is replaced by the source's finished one, which joins the replaced
+run's experiments as well as its own; a run left alone joins the source's experiments too.
+A source may lack the files of a run that is already done in the target (a device state
+pruned after it was merged, scripts/device_state.py `prune`): such a run is left alone as
+well; any other missing file refuses the merge before anything is written.
 
 Nothing is trusted from the source (docs/platform.md, "Failure modes"): every identity is
 checked (config hashes are 64 lowercase hex digits and the sha256 of their config JSON, ids
@@ -43,6 +44,7 @@ from tasrp.store.merge_queries import (
     delete_run,
     done_config_hashes,
     experiment_named,
+    experiment_names_of,
     insert_artifact,
     insert_experiment,
     insert_run,
@@ -311,13 +313,15 @@ def merge_into(plan: MergePlan, target: Database, prefer: Prefer | None = None) 
 
     with target.session(write=False) as session:
         done_in_target = done_config_hashes(session)
-    todo = []
+    todo, left_alone = [], []
     for run in plan.runs:
         if run.config_hash in done_in_target and run.config_hash not in replace:
             kept = report.kept_target if run.config_hash in conflicts else report.already_there
             kept.append(run.config_hash)
+            left_alone.append(run)
         else:
             todo.append(run)
+    _join_experiments(left_alone, target)
     created = _copy_files(todo)
     try:
         _write_runs(todo, target, replace, plan.artifact_root, report)
@@ -330,6 +334,15 @@ def merge_into(plan: MergePlan, target: Database, prefer: Prefer | None = None) 
                         destination.unlink(missing_ok=True)
         raise
     return report
+
+
+def _join_experiments(kept: list[SourceRun], target: Database) -> None:
+    """A run kept as the target has it joins the source's grids that hold it there too."""
+    with target.session() as session:
+        for run in kept:
+            existing = run_with_hash(session, run.config_hash)
+            if existing is not None:
+                add_to_experiments(session, existing["id"], run.experiments)
 
 
 def _write_runs(
@@ -346,7 +359,10 @@ def _write_runs(
             ):  # a concurrent merge won
                 report.already_there.append(run.config_hash)
                 continue
+            experiments = list(run.experiments)
             if existing is not None:
+                # The replaced run's grids (queued there by another grid of the target) keep it.
+                experiments += experiment_names_of(session, existing["id"])
                 delete_run(session, existing["id"])
             run_id = insert_run(session, run.columns)
             insert_run_rows(session, run_id, run.curves, run.evaluations, run.attempts)
@@ -354,5 +370,5 @@ def _write_runs(
                 insert_artifact(
                     session, run_id, artifact | {"path": _relative(destination, artifact_root)}
                 )
-            add_to_experiments(session, run_id, run.experiments)
+            add_to_experiments(session, run_id, sorted(set(experiments)))
             report.merged.append(run.config_hash)

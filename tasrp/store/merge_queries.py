@@ -112,11 +112,24 @@ def insert_artifact(session: Session, run_id: int, row: dict[str, Any]) -> None:
     session.execute(insert(Artifact), [row | {"run_id": run_id}])
 
 
+def experiment_names_of(session: Session, run_id: int) -> list[str]:
+    """The names of the experiments the run belongs to."""
+    return list(session.scalars(
+        select(Experiment.name).join(ExperimentRun, ExperimentRun.experiment_id == Experiment.id)
+        .where(ExperimentRun.run_id == run_id).order_by(Experiment.name)
+    ))
+
+
 def add_to_experiments(session: Session, run_id: int, names: list[str]) -> None:
-    """Memberships of the run in those of the named experiments that exist."""
-    experiment_ids = session.scalars(
-        select(Experiment.id).where(Experiment.name.in_(names))
-    ).all()
+    """Memberships of the run in those of the named experiments that exist and do not hold
+    it yet."""
+    held = set(session.scalars(
+        select(ExperimentRun.experiment_id).where(ExperimentRun.run_id == run_id)
+    ))
+    experiment_ids = [
+        e for e in session.scalars(select(Experiment.id).where(Experiment.name.in_(names)))
+        if e not in held
+    ]
     if experiment_ids:
         session.execute(
             insert(ExperimentRun),
