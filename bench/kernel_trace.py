@@ -12,7 +12,11 @@ instruction it runs (its op_name gives the stage and the module scope) and the c
 * per stage (rollout, build_batch, update, other): kernels, busy ms and span ms per
   iteration (span: first to last kernel of each stretch of the stage, gaps included);
 * inside the update: ms per iteration by kind of kernel (gemm, copy, gather/scatter,
-  reduce, other fusion) and the instructions and module scopes that take the most.
+  reduce, other fusion) and the instructions and module scopes that take the most;
+* the names that joined no instruction (unmatched_top), which say why a stage is missing;
+* state_sha256, the digest of the learner state after the two calls, and repeat_identical,
+  whether the same two calls from a fresh init give it again: two processes under different
+  XLA flags (the row records them) ran the same arithmetic where their digests agree.
 
 On the CPU (tests) the "kernels" are XLA's thunks on the host threads. The persistent
 compilation cache is off here: a program a worker cached would bring the worker's metadata,
@@ -27,6 +31,8 @@ import argparse
 import collections
 import contextlib
 import dataclasses
+import hashlib
+import os
 import re
 import tempfile
 import time
@@ -36,6 +42,7 @@ from typing import Any, NamedTuple
 from unittest import mock
 
 import jax
+import numpy as np
 
 import tasrp  # noqa: F401  (sets the CPU XLA flag before the jax backend starts)
 from bench.batch_throughput import family_members, parse_family, require_members
@@ -214,6 +221,12 @@ def summarise(
         by_op[kernel.hlo_op] += kernel.duration_ns
         by_scope[instruction.scope] += kernel.duration_ns
     counts = collections.Counter(k.hlo_op for k in update)
+    unmatched_ns: collections.Counter[str] = collections.Counter()
+    unmatched_calls: collections.Counter[str] = collections.Counter()
+    for kernel in kernels:
+        if kernel.hlo_op not in hlo:
+            unmatched_ns[kernel.hlo_op] += kernel.duration_ns
+            unmatched_calls[kernel.hlo_op] += 1
     return {
         "wall_ms": 1e3 * wall_s / iterations,
         "busy_ms": busy * per_iteration,
@@ -241,7 +254,19 @@ def summarise(
             for op, ns in by_op.most_common(TOP)
         ],
         "update_top_scopes_ms": {src: ns * per_iteration for src, ns in by_scope.most_common(TOP)},
+        "unmatched_top": [
+            {"name": name, "ms": ns * per_iteration, "calls": unmatched_calls[name] / iterations}
+            for name, ns in unmatched_ns.most_common(TOP)
+        ],
     }
+
+
+def state_digest(state: Any) -> str:
+    """sha256 of every leaf of a pytree's values, in tree order (equal digests: equal bits)."""
+    digest = hashlib.sha256()
+    for leaf in jax.tree.leaves(state):
+        digest.update(np.ascontiguousarray(jax.device_get(leaf)).tobytes())
+    return digest.hexdigest()
 
 
 def trace_family(lead: str, size: int, experiments: Path, num_envs: int | None,
@@ -266,14 +291,20 @@ def trace_family(lead: str, size: int, experiments: Path, num_envs: int | None,
     wall_s = time.perf_counter() - start
     jax.profiler.stop_trace()
     kernels, lines = device_kernels(next(log_dir.rglob("*.xplane.pb")))
+    again, _ = compiled(trainer.init_batch(configs))
+    again, _ = jax.block_until_ready(compiled(again))
+    digest = state_digest(state)
     return {
         "family": lead,
         "batch": size,
         "num_envs": configs[0].train.num_envs,
         "chunk": chunk,
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "compile_s": compile_s,
         "env_steps_per_s": size * trainer.steps_per_iteration * chunk / wall_s,
         **summarise(kernels, hlo, chunk, wall_s),
+        "state_sha256": digest,
+        "repeat_identical": state_digest(again) == digest,
         "trace_lines": lines[:20],
     }
 

@@ -19,11 +19,22 @@ HEADER = "# Benchmarks\n\nMeasured numbers only; each section names its card, co
 
 
 def _format(value: Any) -> str:
+    """A table cell: floats to 3 significant digits (from 1,000 on, whole), nested rows as
+    `key: value` lists, a `|` escaped so that it cannot end the cell."""
     if isinstance(value, float):
         if abs(value) >= 1000:
             return f"{value:,.0f}"
         return f"{value:.3g}"
-    return str(value)
+    if isinstance(value, dict):
+        return "; ".join(f"{key}: {_nested(item)}" for key, item in value.items())
+    if isinstance(value, list):
+        return "; ".join(_nested(item) for item in value)
+    return str(value).replace("|", "\\|")
+
+
+def _nested(value: Any) -> str:
+    text = _format(value)
+    return f"({text})" if isinstance(value, dict | list) else text
 
 
 def render(name: str, result: dict[str, Any], note: str | None) -> str:

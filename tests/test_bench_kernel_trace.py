@@ -2,6 +2,7 @@
 plane's kernels taken once from its stream lines, the union of kernel intervals, the stages'
 stretches on the timeline, on hand-built HLO and traces."""
 
+import jax.numpy as jnp
 import pytest
 from jax.profiler import ProfileData
 
@@ -12,6 +13,7 @@ from bench.kernel_trace import (
     parse_hlo,
     scope_of,
     stage_spans_ns,
+    state_digest,
     summarise,
 )
 
@@ -82,6 +84,28 @@ def test_a_summary_is_per_iteration_and_attributes_the_update():
     assert row["update_kinds_ms"] == pytest.approx({"gemm": 4.0, "gather/scatter": 1.0})
     top = row["update_top_ops"][0]
     assert (top["hlo_op"], top["ms"], top["calls"]) == ("custom-call.7", pytest.approx(4.0), 2)
+    assert row["unmatched_top"] == []
+
+
+def test_kernels_that_join_no_instruction_are_named_by_their_time():
+    hlo = parse_hlo(HLO)
+    kernels = [Kernel("custom-call.7", 0, 1e6), Kernel("command_buffer", 2e6, 3e6),
+               Kernel("MemcpyD2D", 6e6, 1e6), Kernel("command_buffer", 8e6, 3e6)]
+    row = summarise(kernels, hlo, iterations=2, wall_s=0.02)
+    assert row["matched_share"] == pytest.approx(0.25)
+    assert row["unmatched_top"] == [
+        {"name": "command_buffer", "ms": pytest.approx(3.0), "calls": 1},
+        {"name": "MemcpyD2D", "ms": pytest.approx(0.5), "calls": 0.5},
+    ]
+
+
+def test_a_state_digest_changes_with_any_bit_of_any_leaf():
+    state = {"params": jnp.arange(6.0).reshape(2, 3), "step": jnp.int32(4)}
+    same = {"params": jnp.arange(6.0).reshape(2, 3), "step": jnp.int32(4)}
+    assert state_digest(state) == state_digest(same)
+    nudged = {**state, "params": state["params"].at[1, 2].set(jnp.nextafter(5.0, 6.0))}
+    assert state_digest(nudged) != state_digest(state)
+    assert state_digest({**state, "step": jnp.int32(5)}) != state_digest(state)
 
 
 GPU_TRACE = """
