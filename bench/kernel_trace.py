@@ -3,9 +3,11 @@
 For each ALGORITHM:SIZE of `--family` (the paper grids' members, as `bench.batch_throughput`
 takes them) the worker's own chunk program (`Trainer.chunk_function(chunk, batched=True)`) is
 compiled with its rollout, build_batch and update under named scopes (in this process only:
-a scope is metadata, the arithmetic is the worker's), run once untimed, then once under
-`jax.profiler`. Each kernel of the trace is joined through its `hlo_op` to the compiled HLO
-instruction it runs (its op_name gives the stage and the module scope) and the chunk is summed up:
+a scope is metadata, the arithmetic is the worker's), run once untimed, once timed without
+the profiler (untraced_wall_ms: the profiler's own cost per kernel stays out of it), then
+once under `jax.profiler`. Each kernel of the trace is joined through its `hlo_op` to the
+compiled HLO instruction it runs (its op_name gives the stage and the module scope) and the
+chunk is summed up:
 
 * wall_ms (the traced call), busy_ms (the union of the kernels' intervals), busy_share;
 * kernels per iteration and their mean length;
@@ -14,8 +16,8 @@ instruction it runs (its op_name gives the stage and the module scope) and the c
 * inside the update: ms per iteration by kind of kernel (gemm, copy, gather/scatter,
   reduce, other fusion) and the instructions and module scopes that take the most;
 * the names that joined no instruction (unmatched_top), which say why a stage is missing;
-* state_sha256, the digest of the learner state after the two calls, and repeat_identical,
-  whether the same two calls from a fresh init give it again: two processes under different
+* state_sha256, the digest of the learner state after the three calls, and repeat_identical,
+  whether the same three calls from a fresh init give it again: two processes under different
   XLA flags (the row records them) ran the same arithmetic where their digests agree.
 
 On the CPU (tests) the "kernels" are XLA's thunks on the host threads. The persistent
@@ -282,17 +284,22 @@ def trace_family(lead: str, size: int, experiments: Path, num_envs: int | None,
     compiled = lowered.compile()
     compile_s = time.perf_counter() - start
     hlo = parse_hlo(compiled.as_text())
-    state = trainer.init_batch(configs)
-    state, _ = jax.block_until_ready(compiled(state))
+
+    def timed_call(state: Any) -> tuple[Any, float]:
+        start = time.perf_counter()
+        state, _ = jax.block_until_ready(compiled(state))
+        return state, time.perf_counter() - start
+
+    state, _ = timed_call(trainer.init_batch(configs))  # warm-up
+    state, untraced_s = timed_call(state)
     log_dir = trace_dir / f"{lead}-{size}"
     jax.profiler.start_trace(str(log_dir))
-    start = time.perf_counter()
-    state, _ = jax.block_until_ready(compiled(state))
-    wall_s = time.perf_counter() - start
+    state, wall_s = timed_call(state)
     jax.profiler.stop_trace()
     kernels, lines = device_kernels(next(log_dir.rglob("*.xplane.pb")))
-    again, _ = compiled(trainer.init_batch(configs))
-    again, _ = jax.block_until_ready(compiled(again))
+    again = trainer.init_batch(configs)
+    for _ in range(3):
+        again, _ = timed_call(again)
     digest = state_digest(state)
     return {
         "family": lead,
@@ -302,6 +309,8 @@ def trace_family(lead: str, size: int, experiments: Path, num_envs: int | None,
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "compile_s": compile_s,
         "env_steps_per_s": size * trainer.steps_per_iteration * chunk / wall_s,
+        "untraced_wall_ms": 1e3 * untraced_s / chunk,
+        "untraced_env_steps_per_s": size * trainer.steps_per_iteration * chunk / untraced_s,
         **summarise(kernels, hlo, chunk, wall_s),
         "state_sha256": digest,
         "repeat_identical": state_digest(again) == digest,
