@@ -198,6 +198,18 @@ def stage_spans_ns(kernels: list[Kernel], stage_of: Callable[[Kernel], str]) -> 
     return dict(spans)
 
 
+def _time_and_calls(
+    kernels: Iterable[Kernel],
+) -> tuple[collections.Counter[str], collections.Counter[str]]:
+    """Per hlo_op: the kernels' summed length (ns) and their number."""
+    time_ns: collections.Counter[str] = collections.Counter()
+    calls: collections.Counter[str] = collections.Counter()
+    for kernel in kernels:
+        time_ns[kernel.hlo_op] += kernel.duration_ns
+        calls[kernel.hlo_op] += 1
+    return time_ns, calls
+
+
 def summarise(
     kernels: list[Kernel], hlo: dict[str, Instruction], iterations: int, wall_s: float
 ) -> dict[str, Any]:
@@ -215,20 +227,13 @@ def summarise(
     spans = stage_spans_ns(kernels, lambda kernel: instruction_of(kernel).stage)
     update = by_stage.get("update", [])
     kinds: collections.Counter[str] = collections.Counter()
-    by_op: collections.Counter[str] = collections.Counter()
     by_scope: collections.Counter[str] = collections.Counter()
     for kernel in update:
         instruction = instruction_of(kernel)
         kinds[instruction.kind] += kernel.duration_ns
-        by_op[kernel.hlo_op] += kernel.duration_ns
         by_scope[instruction.scope] += kernel.duration_ns
-    counts = collections.Counter(k.hlo_op for k in update)
-    unmatched_ns: collections.Counter[str] = collections.Counter()
-    unmatched_calls: collections.Counter[str] = collections.Counter()
-    for kernel in kernels:
-        if kernel.hlo_op not in hlo:
-            unmatched_ns[kernel.hlo_op] += kernel.duration_ns
-            unmatched_calls[kernel.hlo_op] += 1
+    by_op, counts = _time_and_calls(update)
+    unmatched_ns, unmatched_calls = _time_and_calls([k for k in kernels if k.hlo_op not in hlo])
     return {
         "wall_ms": 1e3 * wall_s / iterations,
         "busy_ms": busy * per_iteration,
@@ -266,8 +271,8 @@ def summarise(
 def state_digest(state: Any) -> str:
     """sha256 of every leaf of a pytree's values, in tree order (equal digests: equal bits)."""
     digest = hashlib.sha256()
-    for leaf in jax.tree.leaves(state):
-        digest.update(np.ascontiguousarray(jax.device_get(leaf)).tobytes())
+    for leaf in jax.tree.leaves(jax.device_get(state)):  # one transfer for the whole tree
+        digest.update(np.ascontiguousarray(leaf).tobytes())
     return digest.hexdigest()
 
 

@@ -370,5 +370,5 @@ def _write_runs(
                 insert_artifact(
                     session, run_id, artifact | {"path": _relative(destination, artifact_root)}
                 )
-            add_to_experiments(session, run_id, sorted(set(experiments)))
+            add_to_experiments(session, run_id, experiments)
             report.merged.append(run.config_hash)
