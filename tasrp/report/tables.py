@@ -112,6 +112,54 @@ def _numeric(rows: list[dict], fields: dict[str, tuple[str, str]]) -> pd.DataFra
     return pd.DataFrame(out)
 
 
+# The numeric columns every per-scenario table writes from its cells, in this order.
+_OURS_FIELDS = {
+    "ours_value": ("_cell", "value"),
+    "ours_mean": ("_cell", "mean"),
+    "ours_std": ("_cell", "std"),
+    "ours_iqm": ("_cell", "iqm"),
+}
+
+
+def _clean_per_scenario_table(
+    evaluations: pd.DataFrame,
+    runs: pd.DataFrame,
+    algorithms: Sequence[str],
+    paper: pd.DataFrame,
+    paper_text: Callable[[pd.Series, str], str],
+    fields: dict[str, tuple[str, str]],
+    *,
+    name: str,
+    caption: str,
+    training_scenario: str | None,
+    bootstrap_reps: int,
+    bootstrap_seed: int,
+) -> ReportTable:
+    """A table of `algorithms`' clean runs per scenario and metric beside `paper`: each row's
+    cell as `ours`, the IQM across seeds, and the numeric columns `fields` (Tables 6, 10)."""
+    evaluations = select_evaluations(evaluations, runs, training_scenario)
+    chosen = evaluations[
+        evaluations["algorithm"].isin(algorithms) & (evaluations["noise"] == "clean")
+    ]
+    cells = scenario_cells(chosen, bootstrap_reps, bootstrap_seed)
+    rows, missing = _per_scenario_rows(
+        cells, algorithms, pv.METRICS, paper, paper_text, ours_cell
+    )
+    for row in rows:
+        row["iqm_seeds"] = "" if row["_cell"] is None else fmt_iqm(row["_cell"], row["metric"])
+    return ReportTable(
+        name=name,
+        caption=caption,
+        frame=_numeric(rows, fields),
+        display_columns=(
+            "scenario", "metric", "algorithm", "ours", "paper", "n_runs", "n_rounds",
+            "iqm_seeds", "missing",
+        ),
+        provenance=Provenance.from_runs(runs, chosen["run_id"].unique()),
+        missing=unique(missing),
+    )
+
+
 def build_table6(
     evaluations: pd.DataFrame,
     runs: pd.DataFrame,
@@ -120,30 +168,15 @@ def build_table6(
     bootstrap_seed: int = 0,
 ) -> ReportTable:
     """Table 6: per scenario and metric, each main method's mean ± std (clean)."""
-    evaluations = select_evaluations(evaluations, runs, training_scenario)
-    main = evaluations[
-        evaluations["algorithm"].isin(pv.MAIN_ALGORITHMS) & (evaluations["noise"] == "clean")
-    ]
-    cells = scenario_cells(main, bootstrap_reps, bootstrap_seed)
-    rows, missing = _per_scenario_rows(
-        cells, pv.MAIN_ALGORITHMS, pv.METRICS, pv.table6(), _table6_paper_text, ours_cell
-    )
-    for row in rows:
-        row["iqm_seeds"] = "" if row["_cell"] is None else fmt_iqm(row["_cell"], row["metric"])
-    frame = _numeric(
-        rows,
+    return _clean_per_scenario_table(
+        evaluations, runs, pv.MAIN_ALGORITHMS, pv.table6(), _table6_paper_text,
         {
-            "ours_value": ("_cell", "value"),
-            "ours_mean": ("_cell", "mean"),
-            "ours_std": ("_cell", "std"),
-            "ours_iqm": ("_cell", "iqm"),
+            **_OURS_FIELDS,
             "ours_iqm_low": ("_cell", "iqm_low"),
             "ours_iqm_high": ("_cell", "iqm_high"),
             "paper_mean": ("_paper", "mean"),
             "paper_std": ("_paper", "std"),
         },
-    )
-    return ReportTable(
         name="table6",
         caption=(
             "Table 6. Main comparison over the three validation scenarios (clean observations): "
@@ -151,13 +184,9 @@ def build_table6(
             "over the rounds of a run (averaged over runs). iqm_seeds: IQM across training "
             "seeds [95 % stratified bootstrap CI]."
         ),
-        frame=frame,
-        display_columns=(
-            "scenario", "metric", "algorithm", "ours", "paper", "n_runs", "n_rounds",
-            "iqm_seeds", "missing",
-        ),
-        provenance=Provenance.from_runs(runs, main["run_id"].unique()),
-        missing=unique(missing),
+        training_scenario=training_scenario,
+        bootstrap_reps=bootstrap_reps,
+        bootstrap_seed=bootstrap_seed,
     )
 
 
@@ -267,6 +296,10 @@ def build_table7(
     )
 
 
+def _table10_paper_text(reference: pd.Series, metric: str) -> str:
+    return fmt_metric(metric, reference["value"], 2)
+
+
 def build_table10(
     evaluations: pd.DataFrame,
     runs: pd.DataFrame,
@@ -275,44 +308,18 @@ def build_table10(
     bootstrap_seed: int = 0,
 ) -> ReportTable:
     """Table 10: TASRP and its five ablation variants per scenario and metric (clean)."""
-    evaluations = select_evaluations(evaluations, runs, training_scenario)
-    ablation = evaluations[
-        evaluations["algorithm"].isin(pv.ABLATION_ALGORITHMS) & (evaluations["noise"] == "clean")
-    ]
-    cells = scenario_cells(ablation, bootstrap_reps, bootstrap_seed)
-
-    def paper(reference: pd.Series, metric: str) -> str:
-        return fmt_metric(metric, reference["value"], 2)
-
-    rows, missing = _per_scenario_rows(
-        cells, pv.ABLATION_ALGORITHMS, pv.METRICS, pv.table10(), paper, ours_cell
-    )
-    for row in rows:
-        row["iqm_seeds"] = "" if row["_cell"] is None else fmt_iqm(row["_cell"], row["metric"])
-    frame = _numeric(
-        rows,
-        {
-            "ours_value": ("_cell", "value"),
-            "ours_mean": ("_cell", "mean"),
-            "ours_std": ("_cell", "std"),
-            "ours_iqm": ("_cell", "iqm"),
-            "paper_value": ("_paper", "value"),
-        },
-    )
-    return ReportTable(
+    return _clean_per_scenario_table(
+        evaluations, runs, pv.ABLATION_ALGORITHMS, pv.table10(), _table10_paper_text,
+        {**_OURS_FIELDS, "paper_value": ("_paper", "value")},
         name="table10",
         caption=(
             "Table 10. Ablation study (clean observations): TASRP and its variants without the "
             "goal teacher, risk gating, dual-head residual, safety-cost critic, and gating + "
             "cost critic; statistics as in Table 6 (the paper prints no spread)."
         ),
-        frame=frame,
-        display_columns=(
-            "scenario", "metric", "algorithm", "ours", "paper", "n_runs", "n_rounds",
-            "iqm_seeds", "missing",
-        ),
-        provenance=Provenance.from_runs(runs, ablation["run_id"].unique()),
-        missing=unique(missing),
+        training_scenario=training_scenario,
+        bootstrap_reps=bootstrap_reps,
+        bootstrap_seed=bootstrap_seed,
     )
 
 
