@@ -90,7 +90,11 @@ def test_the_papers_own_numbers_make_every_claim_hold(paper_frames):
     main = frame.loc["main-success"]
     assert "random: TASRP (Ours) 0.790 vs best other HATRPO 0.740" in main["ours"]
     assert main["ours"] == main["paper"]
-    assert main["seeds"] == "separated"  # seeds 0.01 apart, rivals >= 0.03 away
+    # seeds 0.01 apart, every compared cell of the paper's at least 0.03 away
+    compared = frame.drop(["noise-degradation", "time-order"])
+    assert set(compared["seeds"]) == {"separated"}, compared["seeds"].to_dict()
+    assert frame.loc["noise-degradation", "seeds"].startswith("n/a (a ratio")
+    assert frame.loc["time-order", "seeds"].startswith("n/a (training hours")
     noise = frame.loc["noise-degradation"]
     # 0.7733 (the mean of Table 6's three cells) rather than the paper's rounded 0.773
     assert "TASRP (Ours) 0.773 -> 0.721 (6.8 %)" in noise["ours"]
@@ -114,9 +118,34 @@ def test_spread_seeds_hold_on_means_but_overlap_across_seeds():
     _, frame = _claims(*_frames(_paper_cells(), seed_offsets=(-0.3, 0.0, 0.3)))
     success = frame.loc["main-success"]
     assert success["verdict"] == claims.HOLDS
-    assert success["seeds"].startswith("overlapping (random: TASRP (Ours) vs")
+    assert success["seeds"].startswith("not separated (random: TASRP (Ours) [")
+    # an ablation claim names the scenario and only the two cells it compares
+    cost = frame.loc["ablation-cost"]
+    assert cost["verdict"] == claims.HOLDS
+    assert cost["seeds"].startswith("not separated (random: TASRP (Ours) [")
+    assert cost["seeds"].count("[") == 2 and "w/o Safety-Cost Critic [" in cost["seeds"]
+    assert frame.loc["noise-best", "seeds"].startswith("not separated (noisy, ")
     one_seed = _claims(*_frames(_paper_cells(), seed_offsets=(0.0,)))[1]
-    assert one_seed.loc["main-success", "seeds"].startswith("n/a (fewer than 2 seeds")
+    for key in ("main-success", "noise-best", "ablation-gate", "ablation-joint-safety"):
+        assert one_seed.loc[key, "seeds"].startswith("n/a (fewer than 2 seeds"), key
+
+
+def test_seeds_use_each_claims_own_direction():
+    """The interval check reads the same condition as the verdict: a collapse needs the
+    variant's upper end below half of TASRP's lower end, a raise the variant's lower end
+    above TASRP's upper end; a reversed order is not separated even with disjoint intervals."""
+    cells = _paper_cells()
+    for scenario in pv.SCENARIO_ORDER:
+        # TASRP's gate success 0.75 (seeds 0.74-0.76): half of it 0.375, of its lower end 0.37
+        cells[("tasrp-no-teacher", "clean", scenario)]["success_rate"] = 0.37
+        cells[("tasrp-no-gate", "clean", scenario)]["obstacle_crash_rate"] = 0.05  # below 0.13
+    _, frame = _claims(*_frames(cells))
+    teacher = frame.loc["ablation-teacher"]
+    assert teacher["verdict"] == claims.HOLDS  # 0.37 < 0.5 x 0.75 on the means
+    assert teacher["seeds"].startswith("not separated (gate: ")  # upper end 0.38 > 0.37
+    gate = frame.loc["ablation-gate"]
+    assert gate["verdict"] == claims.FAILS
+    assert gate["seeds"].startswith("not separated (random: TASRP (Ours) [")
 
 
 @pytest.mark.parametrize(

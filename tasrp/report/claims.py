@@ -6,9 +6,11 @@ database, so a verdict uses exactly the numbers the tables show. A claim whose c
 are not all filled is `not measured` and names the missing cells; it is never guessed.
 
 The verdict compares the paper-style cell values (rates: the mean over every evaluation
-round of a cell's runs). Where a cell has several training seeds, `seeds` says whether
-the comparison also holds between the 95 % stratified-bootstrap CIs of the per-seed IQMs
-(`separated`: the intervals do not overlap in the claimed direction in any scenario).
+round of a cell's runs). Where the cells have several training seeds, `seeds` says whether
+the claim's condition also holds between the 95 % stratified-bootstrap CIs of the per-seed
+IQMs (Tables 6, 9 and 10): `separated` when it holds in every scenario with each cell that
+the condition puts on the larger side at its interval's low end and every other cell at
+its high end.
 The criteria, and the threshold where the paper's wording is qualitative ("collapses"),
 are documented in docs/reports.md "Claims".
 """
@@ -51,6 +53,26 @@ class Finding:
 
 
 @dataclass(frozen=True)
+class Ordering:
+    """A claim's condition on one scenario's `[algorithm]` cell values: the algorithms it
+    reads (`cells`) and those it puts on the larger side of its comparisons (`upper`)."""
+
+    holds_in: Callable[[pd.Series], bool]
+    cells: tuple[str, ...]
+    upper: frozenset[str]
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """The per-seed IQM CIs and run counts of a comparison's cells, `[where, algorithm]`
+    (where: a scenario, or a metric of Table 9's scenario averages)."""
+
+    low: pd.DataFrame
+    high: pd.DataFrame
+    n_runs: pd.DataFrame
+
+
+@dataclass(frozen=True)
 class Claim:
     key: str
     source: str
@@ -88,25 +110,44 @@ def _beats(a: float, b: float, higher_is_better: bool) -> bool:
     return a > b if higher_is_better else a < b
 
 
-def _seed_separation(
-    frame: pd.DataFrame, metric: str, who: str, rivals: Sequence[str], higher_is_better: bool
-) -> str:
-    """Whether `who`'s per-seed IQM CI clears every rival's in every scenario."""
-    runs = _scenario_values(frame, metric, [who, *rivals], "n_runs")
-    if (runs < 2).to_numpy().any():
+def _leads(who: str, rivals: Sequence[str], higher_is_better: bool) -> Ordering:
+    """`who`'s cell beats every rival's."""
+    return Ordering(
+        lambda row: all(_beats(row[who], row[r], higher_is_better) for r in rivals),
+        (who, *rivals),
+        frozenset([who] if higher_is_better else rivals),
+    )
+
+
+def _scenario_bounds(frame: pd.DataFrame, metric: str, algorithms: Sequence[str]) -> Bounds:
+    return Bounds(
+        *(_scenario_values(frame, metric, algorithms, c)
+          for c in ("ours_iqm_low", "ours_iqm_high", "n_runs"))
+    )
+
+
+def _seed_separation(bounds: Bounds, ordering: Ordering) -> str:
+    """Whether `ordering` holds in every row of `bounds` with its `upper` cells at their
+    CI's low end and the others at their high end; else the first row where it does not
+    (`not separated`: the intervals overlap there, or are ordered against the claim)."""
+    if (bounds.n_runs < 2).to_numpy().any():
         return "n/a (fewer than 2 seeds in a cell)"
-    low = _scenario_values(frame, metric, [who, *rivals], "ours_iqm_low")
-    high = _scenario_values(frame, metric, [who, *rivals], "ours_iqm_high")
-    for scenario in pv.SCENARIO_ORDER:
-        for rival in rivals:
-            clear = (
-                low.loc[scenario, who] > high.loc[scenario, rival]
-                if higher_is_better
-                else high.loc[scenario, who] < low.loc[scenario, rival]
+    if pd.concat([bounds.low, bounds.high]).isna().to_numpy().any():
+        return "n/a (no bootstrap interval)"
+    for where, low in bounds.low.iterrows():
+        high = bounds.high.loc[where]
+        worst = low.where(low.index.isin(list(ordering.upper)), high)
+        if not ordering.holds_in(worst):
+            intervals = ", ".join(
+                f"{_label(a)} [{_fmt(low[a])}, {_fmt(high[a])}]" for a in low.index
             )
-            if not clear:
-                return f"overlapping ({scenario}: {_label(who)} vs {_label(rival)})"
+            return f"not separated ({where}: {intervals})"
     return "separated"
+
+
+def _first_gap(separations: Sequence[str]) -> str:
+    """Several checks of one claim: `separated` only when every one is."""
+    return next((s for s in separations if s != "separated"), "separated")
 
 
 def _best_text(values: pd.DataFrame, who: str, rivals: Sequence[str], higher: bool) -> str:
@@ -133,14 +174,13 @@ def best_in_every_scenario(
         if ours.isna().to_numpy().any():
             return _not_measured(table, algorithms, "clean")
         paper = _scenario_values(table.frame, metric, algorithms, "paper_mean")
-        holds = all(
-            _beats(row[who], row[r], higher_is_better) for _, row in ours.iterrows() for r in rivals
-        )
+        ordering = _leads(who, rivals, higher_is_better)
+        holds = all(ordering.holds_in(row) for _, row in ours.iterrows())
         return Finding(
             HOLDS if holds else FAILS,
             _best_text(ours, who, rivals, higher_is_better),
             _best_text(paper, who, rivals, higher_is_better),
-            _seed_separation(table.frame, metric, who, rivals, higher_is_better),
+            _seed_separation(_scenario_bounds(table.frame, metric, ordering.cells), ordering),
         )
 
     return check
@@ -181,7 +221,8 @@ def smallest_noise_degradation(tables: dict[str, ReportTable]) -> Finding:
         _noise_values(table.frame, metric, n, "paper_value") for n in ("clean", "noisy")
     )
     return Finding(HOLDS if holds else FAILS, text(ours_clean, ours_noisy),
-                   text(paper_clean, paper_noisy))
+                   text(paper_clean, paper_noisy),
+                   "n/a (a ratio of two cells' means; no interval)")
 
 
 def best_under_noise(tables: dict[str, ReportTable]) -> Finding:
@@ -201,12 +242,19 @@ def best_under_noise(tables: dict[str, ReportTable]) -> Finding:
             for m, _ in metrics
         )
 
-    holds = all(
-        _beats(ours[m]["tasrp"], ours[m][a], higher)
-        for m, higher in metrics
-        for a in pv.NOISE_ALGORITHMS[1:]
-    )
-    return Finding(HOLDS if holds else FAILS, text(ours), text(paper))
+    who, rivals = pv.NOISE_ALGORITHMS[0], pv.NOISE_ALGORITHMS[1:]
+    orderings = {m: _leads(who, rivals, higher) for m, higher in metrics}
+    holds = all(orderings[m].holds_in(ours[m]) for m, _ in metrics)
+
+    def bounds(metric: str) -> Bounds:
+        where = f"noisy, {pv.METRIC_LABELS[metric]}"
+        return Bounds(*(
+            _noise_values(table.frame, metric, "noisy", c).to_frame(where).T
+            for c in ("ours_iqm_low", "ours_iqm_high", "n_runs")
+        ))
+
+    seeds = _first_gap([_seed_separation(bounds(m), orderings[m]) for m, _ in metrics])
+    return Finding(HOLDS if holds else FAILS, text(ours), text(paper), seeds)
 
 
 def _ablation_values(
@@ -223,37 +271,49 @@ def _per_scenario_text(values: pd.DataFrame) -> str:
 
 
 def ablation_comparison(
-    metric: str, variants: Sequence[str], holds_in: Callable[[pd.Series], bool]
+    metric: str, variants: Sequence[str], ordering: Ordering
 ) -> Callable[[dict[str, ReportTable]], Finding]:
-    """Table 10: `holds_in(row)` is true in every scenario, `row` holding full TASRP's and
-    the `variants`' cell values of `metric`."""
+    """Table 10: `ordering` holds in every scenario, on rows holding full TASRP's and the
+    `variants`' cell values of `metric`."""
 
     def check(tables: dict[str, ReportTable]) -> Finding:
         ours = _ablation_values(tables, metric, variants, "ours_value")
         if ours.isna().to_numpy().any():
             return _not_measured(tables["table10"], ["tasrp", *variants], "clean")
         paper = _ablation_values(tables, metric, variants, "paper_value")
-        holds = all(holds_in(row) for _, row in ours.iterrows())
+        holds = all(ordering.holds_in(row) for _, row in ours.iterrows())
+        bounds = _scenario_bounds(tables["table10"].frame, metric, ordering.cells)
         return Finding(HOLDS if holds else FAILS, _per_scenario_text(ours),
-                       _per_scenario_text(paper))
+                       _per_scenario_text(paper), _seed_separation(bounds, ordering))
 
     return check
 
 
-def _collapsed(variant: str) -> Callable[[pd.Series], bool]:
-    return lambda row: row[variant] < COLLAPSE_FRACTION * row["tasrp"]
+def _collapsed(variant: str) -> Ordering:
+    return Ordering(
+        lambda row: row[variant] < COLLAPSE_FRACTION * row["tasrp"],
+        ("tasrp", variant), frozenset(["tasrp"]),
+    )
 
 
-def _not_collapsed(variant: str) -> Callable[[pd.Series], bool]:
-    return lambda row: row[variant] >= COLLAPSE_FRACTION * row["tasrp"]
+def _not_collapsed(variant: str) -> Ordering:
+    return Ordering(
+        lambda row: row[variant] >= COLLAPSE_FRACTION * row["tasrp"],
+        ("tasrp", variant), frozenset([variant]),
+    )
 
 
-def _raised(variant: str) -> Callable[[pd.Series], bool]:
-    return lambda row: row[variant] > row["tasrp"]
+def _raised(variant: str) -> Ordering:
+    return Ordering(
+        lambda row: row[variant] > row["tasrp"], ("tasrp", variant), frozenset([variant])
+    )
 
 
-def _above_singles(row: pd.Series) -> bool:
-    return row["tasrp-no-gate-no-cost"] > max(row["tasrp-no-gate"], row["tasrp-no-cost"])
+_ABOVE_SINGLES = Ordering(
+    lambda row: row["tasrp-no-gate-no-cost"] > max(row["tasrp-no-gate"], row["tasrp-no-cost"]),
+    ("tasrp-no-gate", "tasrp-no-cost", "tasrp-no-gate-no-cost"),
+    frozenset(["tasrp-no-gate-no-cost"]),
+)
 
 
 def joint_removal_broader(tables: dict[str, ReportTable]) -> Finding:
@@ -261,7 +321,7 @@ def joint_removal_broader(tables: dict[str, ReportTable]) -> Finding:
     removing either alone, in every scenario."""
     variants = ("tasrp-no-gate", "tasrp-no-cost", "tasrp-no-gate-no-cost")
     findings = [
-        ablation_comparison(metric, variants, _above_singles)(tables)
+        ablation_comparison(metric, variants, _ABOVE_SINGLES)(tables)
         for metric in ("obstacle_crash_rate", "boundary_crash_rate")
     ]
     if any(f.verdict == NOT_MEASURED for f in findings):
@@ -270,7 +330,7 @@ def joint_removal_broader(tables: dict[str, ReportTable]) -> Finding:
     labelled = list(zip(("obstacle", "boundary"), findings, strict=True))
     ours = " | ".join(f"{label}: {f.ours}" for label, f in labelled)
     paper = " | ".join(f"{label}: {f.paper}" for label, f in labelled)
-    return Finding(verdict, ours, paper)
+    return Finding(verdict, ours, paper, _first_gap([f.seeds for f in findings]))
 
 
 def training_time_order(tables: dict[str, ReportTable]) -> Finding:
@@ -302,7 +362,8 @@ def training_time_order(tables: dict[str, ReportTable]) -> Finding:
         return f"{ratios} [{unit}]"
 
     holds = values["mappo"] < values["tasrp"] < values["hatrpo"]
-    return Finding(HOLDS if holds else FAILS, text(values, basis), text(paper, pv.TABLE8_DEVICE))
+    return Finding(HOLDS if holds else FAILS, text(values, basis), text(paper, pv.TABLE8_DEVICE),
+                   "n/a (training hours, not per-seed scores)")
 
 
 NO_TEACHER, NO_GATE, NO_RESIDUAL, NO_COST, NO_GATE_NO_COST = pv.ABLATION_ALGORITHMS[1:]

@@ -118,6 +118,8 @@ _OURS_FIELDS = {
     "ours_mean": ("_cell", "mean"),
     "ours_std": ("_cell", "std"),
     "ours_iqm": ("_cell", "iqm"),
+    "ours_iqm_low": ("_cell", "iqm_low"),
+    "ours_iqm_high": ("_cell", "iqm_high"),
 }
 
 
@@ -172,8 +174,6 @@ def build_table6(
         evaluations, runs, pv.MAIN_ALGORITHMS, pv.table6(), _table6_paper_text,
         {
             **_OURS_FIELDS,
-            "ours_iqm_low": ("_cell", "iqm_low"),
-            "ours_iqm_high": ("_cell", "iqm_high"),
             "paper_mean": ("_paper", "mean"),
             "paper_std": ("_paper", "std"),
         },
@@ -422,14 +422,14 @@ def build_table9(
             for metric in pv.METRICS:
                 mine, gap = _complete_scenarios(cells, algorithm, noise, metric)
                 reference = lookup(paper, algorithm=algorithm, noise=noise, metric=metric)
-                value, iqm_text = math.nan, ""
+                value, iqm_text, iqm_low, iqm_high = math.nan, "", math.nan, math.nan
                 if gap:
                     missing.append(gap)
                 else:
                     reduce = np.sum if metric in pv.COUNT_METRICS else np.mean
                     value = float(reduce(mine["value"].to_numpy()))
                     if metric not in pv.COUNT_METRICS:
-                        iqm_text = _cross_scenario_iqm(
+                        iqm_text, iqm_low, iqm_high = _cross_scenario_iqm(
                             chosen, algorithm, noise, metric, bootstrap_reps, bootstrap_seed
                         )
                 rows.append(
@@ -443,6 +443,8 @@ def build_table9(
                         "iqm_seeds": iqm_text,
                         "missing": "" if gap is None else gap.describe(),
                         "ours_value": value,
+                        "ours_iqm_low": iqm_low,
+                        "ours_iqm_high": iqm_high,
                         "paper_value": float(reference["value"]),
                     }
                 )
@@ -463,15 +465,16 @@ def build_table9(
 
 def _cross_scenario_iqm(
     evaluations: pd.DataFrame, algorithm: str, noise: str, metric: str, reps: int, seed: int
-) -> str:
+) -> tuple[str, float, float]:
+    """The cell's IQM across seeds as text, with its bootstrap CI (NaN without one)."""
     cell = evaluations[(evaluations["algorithm"] == algorithm) & (evaluations["noise"] == noise)]
     matrix, run_ids = stats.seed_score_matrix(cell, metric, pv.SCENARIO_ORDER)
     if len(run_ids) < 2:
-        return "n/a (1 seed)"
+        return "n/a (1 seed)", math.nan, math.nan
     if reps < 1:
-        return f"{fmt(stats.iqm(matrix), 3)} (no bootstrap)"
+        return f"{fmt(stats.iqm(matrix), 3)} (no bootstrap)", math.nan, math.nan
     low, high = stats.stratified_bootstrap_ci(matrix, reps=reps, seed=seed)
-    return f"{fmt(stats.iqm(matrix), 3)} {fmt_interval(low, high)}"
+    return f"{fmt(stats.iqm(matrix), 3)} {fmt_interval(low, high)}", low, high
 
 
 # --------------------------------------------------------------------------- Table 8
