@@ -125,6 +125,7 @@ def test_spread_seeds_hold_on_means_but_overlap_across_seeds():
     assert cost["seeds"].startswith("not separated (random: TASRP (Ours) [")
     assert cost["seeds"].count("[") == 2 and "w/o Safety-Cost Critic [" in cost["seeds"]
     assert frame.loc["noise-best", "seeds"].startswith("not separated (noisy, ")
+    assert frame.loc["ablation-joint-safety", "seeds"].startswith("obstacle: not separated (")
     one_seed = _claims(*_frames(_paper_cells(), seed_offsets=(0.0,)))[1]
     for key in ("main-success", "noise-best", "ablation-gate", "ablation-joint-safety"):
         assert one_seed.loc[key, "seeds"].startswith("n/a (fewer than 2 seeds"), key

@@ -330,7 +330,10 @@ def joint_removal_broader(tables: dict[str, ReportTable]) -> Finding:
     labelled = list(zip(("obstacle", "boundary"), findings, strict=True))
     ours = " | ".join(f"{label}: {f.ours}" for label, f in labelled)
     paper = " | ".join(f"{label}: {f.paper}" for label, f in labelled)
-    return Finding(verdict, ours, paper, _first_gap([f.seeds for f in findings]))
+    seeds = _first_gap(
+        [f"{label}: {f.seeds}" if f.seeds.startswith("not") else f.seeds for label, f in labelled]
+    )
+    return Finding(verdict, ours, paper, seeds)
 
 
 def training_time_order(tables: dict[str, ReportTable]) -> Finding:
