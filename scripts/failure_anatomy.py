@@ -4,8 +4,10 @@ Re-runs a finished run's stored policy (its `policy` artifact, as `tasrp evaluat
 the validation protocol and records every step of every episode, then describes the
 failures the evaluation table only counts: when in the episode each kind happens, where the
 two UAVs were relative to the target and to each other in the second before an inter-UAV
-collision, and how much of an episode both UAVs spend inside the capture radius or within
-d_min of each other.
+collision, how much of an episode both UAVs spend inside the capture radius or within
+d_min of each other, and, for the obstacle crashes after the first 2 s, whether the UAV that
+hit was on the target (inside the capture radius in its last second) and how close the
+target itself was to an obstacle.
 
     JAX_PLATFORMS=cpu python scripts/failure_anatomy.py --db registry/calibration.db \
         --runs 6 7 10 --instances 128 --out /tmp/anatomy.json
@@ -45,7 +47,9 @@ def record_episodes(
 ) -> dict[str, np.ndarray]:
     """Every step of `config.eval`'s episodes of one scenario, without auto-reset:
     uav `[T, B, 2, 3]`, target `[T, B, 3]` (after each action) and the step's flags
-    `[T, B]` (done, crash_obstacle, crash_boundary, collision_uav), T = episode_actions.
+    `[T, B]` (done, crash_obstacle, crash_boundary, collision_uav), T = episode_actions;
+    the starts and the layout's obstacles `start_obstacles [B, M, 5]` (x, y, radius,
+    height, active).
 
     `apply(policy, obs [B, 2, O]) -> actions [B, 2, 4]` defaults to the run's trained
     policy (`make_policy_apply`); a scripted controller passes its own."""
@@ -63,7 +67,8 @@ def record_episodes(
             "collision_uav": info["collision_uav"],
         }
 
-    start = {"uav": initial.info["uav_pos"], "target": initial.info["target_pos"]}
+    start = {"uav": initial.info["uav_pos"], "target": initial.info["target_pos"],
+             "obstacles": initial.info["obstacles"]}
     run = jax.jit(lambda s: jax.lax.scan(step, s, None, length=config.env.episode_actions)[1])
     steps = jax.device_get(run(initial))
     return {k: np.asarray(v) for k, v in steps.items()} | {
@@ -124,7 +129,52 @@ def describe(steps: dict[str, np.ndarray], config: RunConfig) -> dict[str, Any]:
             "separation_1s_before_m": _quantiles(separation[first, collided]),
             "steps_within_d_min_before": _quantiles((close[:, collided] & in_window).sum(0)),
         }
+    late = np.flatnonzero(at_end["crash_obstacle"] & ((end + 1) * dt > 2.0))
+    if late.size:
+        out["late_obstacle_crash_context"] = _late_crash_context(
+            steps, late, end[late], distance, live, capture, dt
+        )
     return out
+
+
+def _surface_distance(points: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
+    """Horizontal distance from `points [..., E, K, 3]` to the nearest active cylinder's
+    surface, `obstacles [E, M, 5]` of each episode E; returns `[..., E, K]`."""
+    gap = np.linalg.norm(points[..., None, :2] - obstacles[:, None, :, :2], axis=-1)
+    gap = gap - obstacles[:, None, :, 2]
+    return np.where(obstacles[:, None, :, 4] > 0, gap, np.inf).min(-1)
+
+
+def _late_crash_context(
+    steps: dict[str, np.ndarray], episodes: np.ndarray, end: np.ndarray,
+    distance: np.ndarray, live: np.ndarray, capture: float, dt: float,
+) -> dict[str, Any]:
+    """The obstacle crashes after 2 s (`episodes`, ending at steps `end`): which UAV hit
+    (the nearer to a cylinder), whether it was inside the capture radius in its last
+    second, and the target's clearance from the cylinders at the crash and over the
+    episodes' live steps."""
+    obstacles = steps["start_obstacles"][episodes]  # [E, M, 5]
+    uav = steps["uav"][end, episodes]  # [E, 2, 3]
+    hitter = _surface_distance(uav, obstacles).argmin(-1)  # [E]
+    window = max(1, round(LOOKBACK_S / dt))
+    t = np.arange(distance.shape[0])[:, None]
+    in_window = (t >= np.maximum(0, end - window)) & (t <= end)  # [T, E]
+    hitter_inside = distance[:, episodes, hitter] <= capture  # [T, E]
+    target = steps["target"][:, episodes]  # [T, E, 3]
+    target_clearance = _surface_distance(target[:, :, None, :], obstacles)[..., 0]  # [T, E]
+    at_crash = target_clearance[end, np.arange(episodes.size)]
+    return {
+        "episodes": int(episodes.size),
+        "hitting_uav_to_target_m": _quantiles(distance[end, episodes, hitter]),
+        "share_hitting_uav_inside_capture_in_last_second": float(
+            (hitter_inside & in_window).any(0).mean()),
+        "target_clearance_at_crash_m": _quantiles(at_crash),
+        "share_target_within_capture_radius_of_a_cylinder_at_crash": float(
+            (at_crash <= capture).mean()),
+        "share_of_their_live_steps_target_within_capture_radius_of_a_cylinder": float(
+            ((target_clearance <= capture) & live[:, episodes]).sum()
+            / live[:, episodes].sum()),
+    }
 
 
 def _quantiles(values: Any) -> dict[str, float] | None:
