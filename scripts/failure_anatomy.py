@@ -36,7 +36,7 @@ from tasrp.store.database import open_database
 from tasrp.training.evaluate import ScenarioEvaluator
 from tasrp.training.train import load_policy_file, make_policy_apply
 
-LOOKBACK_S = 1.0  # the window before an inter-UAV collision that is described
+LOOKBACK_S = 1.0  # the window before a collision or late crash that is described
 
 
 def record_episodes(
@@ -114,11 +114,8 @@ def describe(steps: dict[str, np.ndarray], config: RunConfig) -> dict[str, Any]:
                      "speed_at_end_m_s": _quantiles(speed[flags])}
     collided = np.flatnonzero(at_end["collision_uav"])
     if collided.size:
-        window = max(1, round(LOOKBACK_S / dt))
-        first = np.maximum(0, end[collided] - window)  # the window's first step, per collision
+        first, in_window = _lookback(end[collided], horizon, dt)  # [C], [T, C]
         at_collision = distance[end[collided], collided]  # [C, 2]
-        t = np.arange(horizon)[:, None]
-        in_window = (t >= first) & (t <= end[collided])  # [T, C]
         out["collision_context"] = {
             "nearer_uav_to_target_m": _quantiles(at_collision.min(-1)),
             "farther_uav_to_target_m": _quantiles(at_collision.max(-1)),
@@ -135,6 +132,14 @@ def describe(steps: dict[str, np.ndarray], config: RunConfig) -> dict[str, Any]:
             steps, late, end[late], distance, live, capture, dt
         )
     return out
+
+
+def _lookback(end: np.ndarray, horizon: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The LOOKBACK_S window before each episode's last step `end [E]`: its first step
+    `[E]` and the mask `[T, E]` of the steps from there to `end`."""
+    first = np.maximum(0, end - max(1, round(LOOKBACK_S / dt)))
+    t = np.arange(horizon)[:, None]
+    return first, (t >= first) & (t <= end)
 
 
 def _surface_distance(points: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
@@ -156,9 +161,7 @@ def _late_crash_context(
     obstacles = steps["start_obstacles"][episodes]  # [E, M, 5]
     uav = steps["uav"][end, episodes]  # [E, 2, 3]
     hitter = _surface_distance(uav, obstacles).argmin(-1)  # [E]
-    window = max(1, round(LOOKBACK_S / dt))
-    t = np.arange(distance.shape[0])[:, None]
-    in_window = (t >= np.maximum(0, end - window)) & (t <= end)  # [T, E]
+    _, in_window = _lookback(end, distance.shape[0], dt)  # [T, E]
     hitter_inside = distance[:, episodes, hitter] <= capture  # [T, E]
     target = steps["target"][:, episodes]  # [T, E, 3]
     target_clearance = _surface_distance(target[:, :, None, :], obstacles)[..., 0]  # [T, E]

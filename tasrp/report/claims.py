@@ -38,6 +38,9 @@ PAPER_BUDGET = TrainConfig().total_env_steps
 # short of the budget: 409,583,616 transitions at 1,024 envs and H = 24 (4e-5 short).
 BUDGET_RTOL = 1e-3
 TABLES_USED = ("table6", "table8", "table9", "table10")
+SEPARATED, NOT_SEPARATED = "separated", "not separated"
+# The frame columns a per-seed check reads: the IQM CI's ends and the cell's run count.
+_BOUND_COLUMNS = ("ours_iqm_low", "ours_iqm_high", "n_runs")
 
 
 @dataclass(frozen=True)
@@ -120,10 +123,7 @@ def _leads(who: str, rivals: Sequence[str], higher_is_better: bool) -> Ordering:
 
 
 def _scenario_bounds(frame: pd.DataFrame, metric: str, algorithms: Sequence[str]) -> Bounds:
-    return Bounds(
-        *(_scenario_values(frame, metric, algorithms, c)
-          for c in ("ours_iqm_low", "ours_iqm_high", "n_runs"))
-    )
+    return Bounds(*(_scenario_values(frame, metric, algorithms, c) for c in _BOUND_COLUMNS))
 
 
 def _seed_separation(bounds: Bounds, ordering: Ordering) -> str:
@@ -141,13 +141,13 @@ def _seed_separation(bounds: Bounds, ordering: Ordering) -> str:
             intervals = ", ".join(
                 f"{_label(a)} [{_fmt(low[a])}, {_fmt(high[a])}]" for a in low.index
             )
-            return f"not separated ({where}: {intervals})"
-    return "separated"
+            return f"{NOT_SEPARATED} ({where}: {intervals})"
+    return SEPARATED
 
 
 def _first_gap(separations: Sequence[str]) -> str:
     """Several checks of one claim: `separated` only when every one is."""
-    return next((s for s in separations if s != "separated"), "separated")
+    return next((s for s in separations if s != SEPARATED), SEPARATED)
 
 
 def _best_text(values: pd.DataFrame, who: str, rivals: Sequence[str], higher: bool) -> str:
@@ -250,7 +250,7 @@ def best_under_noise(tables: dict[str, ReportTable]) -> Finding:
         where = f"noisy, {pv.METRIC_LABELS[metric]}"
         return Bounds(*(
             _noise_values(table.frame, metric, "noisy", c).to_frame(where).T
-            for c in ("ours_iqm_low", "ours_iqm_high", "n_runs")
+            for c in _BOUND_COLUMNS
         ))
 
     seeds = _first_gap([_seed_separation(bounds(m), orderings[m]) for m, _ in metrics])
@@ -331,7 +331,8 @@ def joint_removal_broader(tables: dict[str, ReportTable]) -> Finding:
     ours = " | ".join(f"{label}: {f.ours}" for label, f in labelled)
     paper = " | ".join(f"{label}: {f.paper}" for label, f in labelled)
     seeds = _first_gap(
-        [f"{label}: {f.seeds}" if f.seeds.startswith("not") else f.seeds for label, f in labelled]
+        [f"{label}: {f.seeds}" if f.seeds.startswith(NOT_SEPARATED) else f.seeds
+         for label, f in labelled]
     )
     return Finding(verdict, ours, paper, seeds)
 
