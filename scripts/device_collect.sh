@@ -12,6 +12,8 @@ TASRP=${TASRP:-.venv/bin/tasrp}
 PYTHON=${PYTHON:-.venv/bin/python}
 # The device call went from the light view; merging and reporting need the whole tree.
 "$PYTHON" scripts/device_tree.py full
+# The card's compiled programs go with the next slice (ignored by git, carried).
+"$PYTHON" scripts/device_cache.py keep "$FILES" .device_cache
 # A state comes whole (state-<name>.tar.gz) or, when larger than one returned file may be,
 # in parts (state-<name>.tar.gz.part00, ...; scripts/device_state.py joins them).
 shopt -s nullglob
@@ -27,8 +29,9 @@ for first in "$FILES"/state-*.tar.gz "$FILES"/state-*.tar.gz.part00; do
   # The merged runs' files are in registry/artifacts now: the next slice need not carry them.
   "$PYTHON" scripts/device_state.py prune ".device_state/$name/state.tar.gz" registry/results.db
 done
-# The next slice carries the wheels and the light view of the tree (the states among it).
-"$PYTHON" scripts/device_tree.py size
+# The next slice carries the wheels, the compile caches and the light view of the tree (the
+# states among it); a cache that would overflow the carry is dropped.
+"$PYTHON" scripts/device_tree.py fit
 # A paper grid that registry/results.db holds under an older spec than its file (paper-main,
 # queued on 2026-12-15 before the fidelity pass) is queued again from the file once a grid of
 # its file's spec has a done run: its old runs leave the grid (they stay as runs of their own

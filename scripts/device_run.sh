@@ -48,13 +48,23 @@ if [ "$(cat "$WORK/state-name" 2>/dev/null)" != "$STATE_NAME" ]; then
   if [ -f "$STATE" ]; then python3 scripts/device_state.py unpack "$STATE" "$WORK"; fi
   echo "$STATE_NAME" > "$WORK/state-name"
 fi
+# A fresh machine loads the programs an earlier command compiled on a card of this name
+# (scripts/device_cache.py; gpu.sh names the card and the cache): its first chunk starts
+# sooner. A bad archive costs the compile, not the slice.
+CACHE=${JAX_COMPILATION_CACHE_DIR:-}
+CARD=${TASRP_CARD:-}
+CARRIED_CACHE=${TASRP_DEVICE_CACHE:-.device_cache}
+if [ -n "$CACHE" ] && [ -n "$CARD" ]; then
+  python3 scripts/device_cache.py unpack --card "$CARD" "$CARRIED_CACHE" "$CACHE" \
+    || echo "compile cache: the carried archive was not unpacked; this slice compiles afresh"
+fi
 started=$(date +%s)
 # Worker logs written before this mark are an earlier command's (a warm machine keeps the
 # work folder), already returned with that command's log.
 touch "$WORK/slice-started"
 # SIGINT makes `tasrp run` send SIGTERM to its workers and wait for their checkpoints.
-# Two files per grid come back (the device returns at most 8): the state, and one log with
-# the run summary, the run list and the workers' logs.
+# Three files come back (the device returns at most 8): the state, one log with the run
+# summary, the run lists and the workers' logs, and the card's compile cache.
 LOG="$OUT/log-$NAME.txt"
 timeout -s INT -k 150 "$BUDGET" python3 -m tasrp.cli run "${GRIDS[@]}" --db "$WORK/tasrp.db" \
   --checkpoints "$WORK/checkpoints" --log-dir "$WORK/logs/$NAME" --workers "$WORKERS" --batch "$BATCH" --json \
@@ -64,5 +74,8 @@ for name in $NAMES; do
   python3 -m tasrp.cli runs list --db "$WORK/tasrp.db" --experiment "$name" --json >> "$LOG"
 done
 python3 scripts/device_state.py pack "$WORK" "$OUT/state-$STATE_NAME.tar.gz"
+if [ -n "$CACHE" ] && [ -n "$CARD" ]; then
+  python3 scripts/device_cache.py pack --card "$CARD" "$CACHE" "$OUT" | tee -a "$LOG"
+fi
 find "$WORK/logs/$NAME" -name '*.log' -newer "$WORK/slice-started" -exec cat {} + >> "$LOG" 2>/dev/null
 tail -n 20 "$LOG"

@@ -2,7 +2,7 @@
 # Run a command on the GPU machine with the project's extra wheels installed.
 #
 # Use through the device tool, carrying .whl (made by scripts/fetch_gpu_wheels.sh):
-#   device run --carry .whl --command "bash scripts/gpu.sh python bench/env_throughput.py"
+#   device run --carry .whl .device_cache --command "bash scripts/gpu.sh python bench/env_throughput.py"
 # Results go under $OUT (at most 8 files come back).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -20,5 +20,8 @@ export TASRP_GIT_DIRTY=${TASRP_GIT_DIRTY:-}
 export OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader || true
+# The card's name keys the compile cache that scripts/device_run.sh carries between commands.
+TASRP_CARD=${TASRP_CARD:-$(nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null | head -n 1 || true)}
+export TASRP_CARD
 python3 -c "import jax; print('jax', jax.__version__, jax.devices())"
 exec "$@"

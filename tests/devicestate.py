@@ -1,13 +1,22 @@
-"""scripts/device_state.py loaded as a module (it is a script, not part of the package), for
-the tests of the state packed between device commands."""
+"""The device scripts (scripts/device_state.py, device_cache.py, device_tree.py) loaded as
+modules (they are scripts, not part of the package), for the tests of what travels between
+device commands."""
 
 from __future__ import annotations
 
 import importlib.util
+from types import ModuleType
 
 from entrypoint import ROOT
 
-_SCRIPT = ROOT / "scripts" / "device_state.py"
-_spec = importlib.util.spec_from_file_location("device_state", _SCRIPT)
-device_state = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(device_state)
+
+def _script(name: str) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+device_state = _script("device_state")
+device_cache = _script("device_cache")
+device_tree = _script("device_tree")

@@ -12,7 +12,7 @@ import sys
 import tarfile
 from pathlib import Path
 
-from devicestate import device_state
+from devicestate import device_cache, device_state
 from entrypoint import ROOT, SMOKE_GRID
 
 OTHER = "b" * 64  # a run of another grid, left in the work folder by an earlier slice
@@ -38,19 +38,21 @@ def _leave_another_run(work: Path, marker: str | None) -> None:
 
 def _slice(
     tmp_path: Path, work: Path, batch: str, *state_name: str,
-    grid: str = str(SMOKE_GRID.relative_to(ROOT)),
+    grid: str = str(SMOKE_GRID.relative_to(ROOT)), **device_env: str,
 ) -> tuple[list[str], dict[str, str], str]:
     """Run device_run.sh on `grid` (default the smoke grid) with `batch` (its BATCH
-    argument); (packed member names, runs in the packed database by hash -> status, the
-    log)."""
+    argument) and `device_env` set; (packed member names, runs in the packed database by
+    hash -> status, the log)."""
     out = tmp_path / "out"
     out.mkdir()
     env = {
         **os.environ, "JAX_PLATFORMS": "cpu", "OUT": str(out),
         "TASRP_DEVICE_WORK": str(work), "TASRP_DEVICE_STATE": str(tmp_path / "state"),
         "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
+        **device_env,
     }
-    env.pop("TASRP_DB", None)
+    for unset in {"TASRP_DB", "JAX_COMPILATION_CACHE_DIR", "TASRP_CARD"} - set(device_env):
+        env.pop(unset, None)
     completed = subprocess.run(
         ["bash", str(ROOT / "scripts" / "device_run.sh"), grid, "120", "1", batch, *state_name],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
@@ -109,3 +111,24 @@ def test_several_grids_of_one_state_run_in_one_slice(smoke_run, tmp_path):
     assert rows == {h: "done" for h in done}
     assert "tasrp run: exit 0" in log
     assert '"experiment": "smoke"' in log and '"experiment": "more"' in log
+
+
+def test_a_slice_on_a_named_card_carries_its_compile_cache_both_ways(smoke_run, tmp_path):
+    """gpu.sh names the card and JAX's cache: the carried archive of that card is unpacked
+    before the workers start and the cache comes back beside the state."""
+    state = tmp_path / "state" / "smoke"
+    _finished_smoke_state(smoke_run, tmp_path / "carried")
+    device_state.pack(tmp_path / "carried", state / "state.tar.gz")
+    entry = "jit_run-" + "c" * 64 + "-cache"
+    (tmp_path / "compiled").mkdir()
+    (tmp_path / "compiled" / entry).write_bytes(b"a chunk compiled in an earlier command")
+    card = "NVIDIA H100 80GB HBM3"
+    device_cache.pack(tmp_path / "compiled", tmp_path / "device_cache", card)
+    jax_cache = tmp_path / "jax-cache"
+    _, _, log = _slice(tmp_path, tmp_path / "work", "auto",
+                       JAX_COMPILATION_CACHE_DIR=str(jax_cache), TASRP_CARD=card,
+                       TASRP_DEVICE_CACHE=str(tmp_path / "device_cache"))
+    assert (jax_cache / entry).read_bytes() == b"a chunk compiled in an earlier command"
+    with tarfile.open(tmp_path / "out" / "jax-cache-nvidia-h100-80gb-hbm3.tar") as tar:
+        assert entry in tar.getnames()
+    assert "compile cache: packed" in log
