@@ -51,7 +51,7 @@ def _slice(
         "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
         **device_env,
     }
-    for unset in {"TASRP_DB", "JAX_COMPILATION_CACHE_DIR", "TASRP_CARD"} - set(device_env):
+    for unset in {"TASRP_DB", "TASRP_CARD"} - set(device_env):
         env.pop(unset, None)
     completed = subprocess.run(
         ["bash", str(ROOT / "scripts" / "device_run.sh"), grid, "120", "1", batch, *state_name],
