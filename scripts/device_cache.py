@@ -50,7 +50,8 @@ def archive_name(card: str) -> str:
 def entries(cache: Path) -> list[Path]:
     """The cache's entries, the one used last first."""
     found = [p for p in cache.iterdir() if p.is_file() and ENTRY.fullmatch(p.name)]
-    return sorted(found, key=lambda p: (-max(p.stat().st_atime, p.stat().st_mtime), p.name))
+    last_use = {p: max((stat := p.stat()).st_atime, stat.st_mtime) for p in found}
+    return sorted(found, key=lambda p: (-last_use[p], p.name))
 
 
 def pack(cache: Path, out: Path, card: str, limit: int = LIMIT_BYTES) -> tuple[int, int, int]:

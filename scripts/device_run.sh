@@ -54,7 +54,8 @@ fi
 CACHE=${JAX_COMPILATION_CACHE_DIR:-}
 CARD=${TASRP_CARD:-}
 CARRIED_CACHE=${TASRP_DEVICE_CACHE:-.device_cache}
-if [ -n "$CACHE" ] && [ -n "$CARD" ]; then
+carries_cache() { [ -n "$CACHE" ] && [ -n "$CARD" ]; }
+if carries_cache; then
   python3 scripts/device_cache.py unpack --card "$CARD" "$CARRIED_CACHE" "$CACHE" \
     || echo "compile cache: the carried archive was not unpacked; this slice compiles afresh"
 fi
@@ -74,7 +75,7 @@ for name in $NAMES; do
   python3 -m tasrp.cli runs list --db "$WORK/tasrp.db" --experiment "$name" --json >> "$LOG"
 done
 python3 scripts/device_state.py pack "$WORK" "$OUT/state-$STATE_NAME.tar.gz"
-if [ -n "$CACHE" ] && [ -n "$CARD" ]; then
+if carries_cache; then
   python3 scripts/device_cache.py pack --card "$CARD" "$CACHE" "$OUT" | tee -a "$LOG"
 fi
 find "$WORK/logs/$NAME" -name '*.log' -newer "$WORK/slice-started" -exec cat {} + >> "$LOG" 2>/dev/null

@@ -78,10 +78,11 @@ def travelling_bytes() -> int:
 def fit() -> list[str]:
     """Remove compile caches, the one kept longest ago first, while the call would carry more
     than the limit; returns their names."""
-    dropped = []
+    dropped, size = [], travelling_bytes()
     for archive in carried_files(CACHES):
-        if travelling_bytes() <= CARRY_LIMIT:
+        if size <= CARRY_LIMIT:
             break
+        size -= archive.stat().st_size
         archive.unlink()
         dropped.append(archive.name)
     return dropped

@@ -1,16 +1,29 @@
-"""The repository's paths, and the real `tasrp` console script run as a user would (tests
-of the CLI, the platform end to end and the Ray executor)."""
+"""The repository's paths, its scripts loaded as modules, and the real `tasrp` console
+script run as a user would (tests of the CLI, the platform end to end and the Ray
+executor)."""
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
+import sys
 from pathlib import Path
+from types import ModuleType
 
 ROOT = Path(__file__).resolve().parent.parent
 TASRP = ROOT / ".venv" / "bin" / "tasrp"
 # The tiny grid the suite trains once (conftest.smoke_run) and that CLI tests edit copies of.
 SMOKE_GRID = ROOT / "experiments" / "smoke.yaml"
+
+
+def load_script(name: str) -> ModuleType:
+    """scripts/<name>.py as a module (the scripts are not part of the package)."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # a dataclass resolves its annotations through its module
+    spec.loader.exec_module(module)
+    return module
 
 
 def cli_env(extra: dict[str, str] | None = None) -> dict[str, str]:

@@ -7,19 +7,13 @@ PLANTED FIXTURE: positions and flags are made up; none of it is a result.
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import pytest
-from entrypoint import ROOT
+from entrypoint import load_script
 
 from tasrp.config import make_run_config
 
-_spec = importlib.util.spec_from_file_location(
-    "failure_anatomy", ROOT / "scripts" / "failure_anatomy.py"
-)
-failure_anatomy = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(failure_anatomy)
+failure_anatomy = load_script("failure_anatomy")
 
 T, B = 200, 2  # 4 s of 0.02 s actions, two episodes
 LATE, EARLY = 149, 49  # episode 0 hits at 3.0 s, episode 1 at 1.0 s

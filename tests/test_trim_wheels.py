@@ -3,17 +3,14 @@ consistent wheel (its RECORD names exactly what it holds) and installs with pip.
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
 import zipfile
 from pathlib import Path
 
-from entrypoint import ROOT
+from entrypoint import load_script
 
-_spec = importlib.util.spec_from_file_location("trim_wheels", ROOT / "scripts" / "trim_wheels.py")
-trim_wheels = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(trim_wheels)
+trim_wheels = load_script("trim_wheels")
 
 DIST = "mujoco_mjx-3.17.0.dist-info"
 
