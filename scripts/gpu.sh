@@ -19,9 +19,10 @@ export TASRP_GIT_COMMIT=${TASRP_GIT_COMMIT:-${TASRP_COMMIT:-}}
 export TASRP_GIT_DIRTY=${TASRP_GIT_DIRTY:-}
 export OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader || true
-# The card's name keys the compile cache that scripts/device_run.sh carries between commands.
-TASRP_CARD=${TASRP_CARD:-$(nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null | head -n 1 || true)}
+gpus=$(nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader || true)
+if [ -n "$gpus" ]; then echo "$gpus"; fi
+# The card's name (the first field) keys the compile cache that scripts/device_run.sh carries.
+TASRP_CARD=${TASRP_CARD:-$(printf '%s\n' "$gpus" | head -n 1 | cut -d, -f1)}
 export TASRP_CARD
 python3 -c "import jax; print('jax', jax.__version__, jax.devices())"
 exec "$@"
