@@ -11,7 +11,8 @@ chunks of `--chunk` iterations.
 Memory per row is XLA's figure for the program (arguments + outputs + temporaries, less
 what aliases); the process peak so far is given beside it (rows run in ascending size).
 
-    python -m bench.batch_throughput --family tasrp:1,4,8,16,21 mappo:6 --chunk 10
+    python -m bench.batch_throughput --family tasrp:1,4,8,16,21 mappo:6 --chunk 10 \
+        --compute-dtype float32 bfloat16
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import jax
 import tasrp  # noqa: F401  (sets the CPU XLA flag before the jax backend starts)
 from bench.common import peak_memory_mib, provenance, write_result
 from bench.update_profile import Pieces
-from tasrp.config import RunConfig, batch_key, make_run_config
+from tasrp.config import COMPUTE_DTYPES, RunConfig, batch_key, make_run_config
 from tasrp.platform.grid import load_grid
 from tasrp.training.train import Trainer
 
@@ -74,41 +75,55 @@ def program_bytes(compiled: Any) -> int | None:
     )
 
 
+def with_compute_dtype(configs: list[RunConfig], compute_dtype: str) -> list[RunConfig]:
+    """`configs` with train.compute_dtype set (float32: the grids' own configs)."""
+    return [
+        dataclasses.replace(c, train=dataclasses.replace(c.train, compute_dtype=compute_dtype))
+        for c in configs
+    ]
+
+
 def measure_family(
     lead: str, sizes: list[int], configs: list[RunConfig], chunk: int, repeats: int,
-    threads: int,
+    threads: int, compute_dtypes: list[str],
 ) -> Iterator[dict[str, Any]]:
-    """One row per batch size of `lead`'s family, yielded as each is measured."""
+    """One row per compute dtype and batch size of `lead`'s family, yielded as each is
+    measured; every dtype's programs are compiled side by side before any is timed."""
     require_members(lead, max(sizes), configs)
-    trainer = Trainer(configs[0])
-    function = trainer.chunk_function(chunk, batched=True)
     pieces = Pieces(repeats, threads)
-    for size in sizes:
-        pieces.add(str(size), function, (trainer.state_template(size),))
+    trainers = {}
+    for dtype in compute_dtypes:
+        trainer = trainers[dtype] = Trainer(with_compute_dtype(configs[:1], dtype)[0])
+        function = trainer.chunk_function(chunk, batched=True)
+        for size in sizes:
+            pieces.add(f"{dtype}/{size}", function, (trainer.state_template(size),))
     pieces.compile_all()
 
-    steps_per_iteration = trainer.steps_per_iteration
-    for size in sorted(sizes):
-        state = trainer.init_batch(configs[:size])
-        timed = pieces.time(str(size), state)
-        iteration_s = timed.seconds / chunk
-        memory = program_bytes(pieces.compiled[str(size)])
-        row = {
-            "family": lead,
-            "batch": size,
-            "members": ", ".join(
-                f"{c.algorithm}/{c.noise}/s{c.seed}" for c in configs[:size]
-            ),
-            "num_envs": configs[0].train.num_envs,
-            "env_steps_per_s": size * steps_per_iteration / iteration_s,
-            "per_run_steps_per_s": steps_per_iteration / iteration_s,
-            "iteration_ms": 1e3 * iteration_s,
-            "compile_s": timed.compile_s,
-            "program_mib": None if memory is None else memory / 2**20,
-            "peak_gpu_mib_so_far": peak_memory_mib(),
-        }
-        del state
-        yield row
+    for dtype in compute_dtypes:
+        trainer, members = trainers[dtype], with_compute_dtype(configs, dtype)
+        steps_per_iteration = trainer.steps_per_iteration
+        for size in sorted(sizes):
+            state = trainer.init_batch(members[:size])
+            timed = pieces.time(f"{dtype}/{size}", state)
+            iteration_s = timed.seconds / chunk
+            memory = program_bytes(pieces.compiled[f"{dtype}/{size}"])
+            row = {
+                "family": lead,
+                "compute_dtype": dtype,
+                "batch": size,
+                "members": ", ".join(
+                    f"{c.algorithm}/{c.noise}/s{c.seed}" for c in members[:size]
+                ),
+                "num_envs": members[0].train.num_envs,
+                "env_steps_per_s": size * steps_per_iteration / iteration_s,
+                "per_run_steps_per_s": steps_per_iteration / iteration_s,
+                "iteration_ms": 1e3 * iteration_s,
+                "compile_s": timed.compile_s,
+                "program_mib": None if memory is None else memory / 2**20,
+                "peak_gpu_mib_so_far": peak_memory_mib(),
+            }
+            del state
+            yield row
 
 
 def parse_family(text: str) -> tuple[str, list[int]]:
@@ -133,6 +148,10 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--compile-threads", type=int, default=8)
     parser.add_argument("--experiments", type=Path, default=Path("experiments"))
+    parser.add_argument(
+        "--compute-dtype", nargs="+", choices=COMPUTE_DTYPES, default=["float32"],
+        help="train.compute_dtype of the members; several: one row each, compiled together",
+    )
     parser.add_argument("--name", default="batch_throughput")
     args = parser.parse_args()
     if min(args.chunk, args.repeats, args.compile_threads) < 1:
@@ -149,7 +168,8 @@ def main() -> None:
     for lead, sizes in args.family:
         configs = family_members(lead, args.experiments, args.num_envs)
         for row in measure_family(
-            lead, sizes, configs, args.chunk, args.repeats, args.compile_threads
+            lead, sizes, configs, args.chunk, args.repeats, args.compile_threads,
+            args.compute_dtype,
         ):
             result["rows"].append(row)
             write_result(args.name, result)  # after every row: a cut command keeps them

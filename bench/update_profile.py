@@ -55,7 +55,13 @@ from tasrp.algos import ppo
 from tasrp.algos.base import Algorithm, Batch, LearnerState
 from tasrp.algos.critics import Critics
 from tasrp.algos.rollout import build_batch, collect_rollout
-from tasrp.config import ABLATION_FLAGS, ALGORITHM_NAMES, TrainConfig, make_run_config
+from tasrp.config import (
+    ABLATION_FLAGS,
+    ALGORITHM_NAMES,
+    COMPUTE_DTYPES,
+    TrainConfig,
+    make_run_config,
+)
 from tasrp.training.train import Trainer, TrainState, seed_key
 
 MIN_REPEAT_S = 0.01  # a repeat of a faster piece queues several calls
@@ -182,10 +188,19 @@ def optax_step(tx: optax.GradientTransformation) -> Callable:
 
 
 def measure(
-    algorithm_name: str, num_envs: int, runs: int, repeats: int, iteration: bool, threads: int
+    algorithm_name: str,
+    num_envs: int,
+    runs: int,
+    repeats: int,
+    iteration: bool,
+    threads: int,
+    compute_dtype: str = "float32",
 ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """One row (milliseconds, flops) and its compile times for an algorithm at `num_envs`."""
-    config = make_run_config(algorithm_name, train={"num_envs": num_envs})
+    """One row (milliseconds, flops) and its compile times for an algorithm at `num_envs`,
+    its networks computed in `compute_dtype` (train.compute_dtype)."""
+    config = make_run_config(
+        algorithm_name, train={"num_envs": num_envs, "compute_dtype": compute_dtype}
+    )
     train = config.train
     trainer = Trainer(config)
     program, algorithm = trainer.program, trainer.algorithm
@@ -443,6 +458,9 @@ def main(argv: list[str] | None = None) -> None:
         default=min(8, os.cpu_count() or 1),
         help="programs of one row compiled side by side",
     )
+    parser.add_argument(
+        "--compute-dtype", choices=COMPUTE_DTYPES, default="float32", help="train.compute_dtype"
+    )
     parser.add_argument("--out", type=Path, default=None, help="JSON path (stem: doc section)")
     args = parser.parse_args(argv)
     if min(args.runs, args.repeats, args.compile_threads) < 1:
@@ -452,6 +470,7 @@ def main(argv: list[str] | None = None) -> None:
         "benchmark": "update_profile",
         **provenance(),
         "matmul_precision": str(jax.config.jax_default_matmul_precision),
+        "compute_dtype": args.compute_dtype,
         "timing": f"median of {args.repeats}",
         "batch": "one real rollout of the initial policy",
     }
@@ -459,7 +478,13 @@ def main(argv: list[str] | None = None) -> None:
     for num_envs in args.envs:  # ascending sizes keep peak_gpu_mib the latest size's
         for name in args.algorithms:
             row, compile_s = measure(
-                name, num_envs, args.runs, args.repeats, args.iteration, args.compile_threads
+                name,
+                num_envs,
+                args.runs,
+                args.repeats,
+                args.iteration,
+                args.compile_threads,
+                args.compute_dtype,
             )
             rows.append(row)
             compiles.append(compile_s)

@@ -34,6 +34,7 @@ VALIDATION_SCENARIOS = ("random", "blocking", "gate")
 # every shared setting is chosen on `validation`, whose episodes come from another stream.
 TEST_PROTOCOL, VALIDATION_PROTOCOL = "test", "validation"
 EVAL_PROTOCOLS = (TEST_PROTOCOL, VALIDATION_PROTOCOL)
+COMPUTE_DTYPES = ("float32", "bfloat16")  # train.compute_dtype
 _CONFIG_HASH = re.compile(r"[0-9a-f]{64}")
 
 
@@ -77,6 +78,9 @@ class TrainConfig:
     # The actor shared by both agents (MAPPO, the TASRP family) also reads the agent's one-hot
     # id, so that the two can act differently in the same situation (docs/training.md).
     actor_agent_id: bool = True
+    # The dtype of the hidden layers' matmuls and activations; parameters, output heads,
+    # losses and the optimiser stay float32 (docs/training.md "Precision").
+    compute_dtype: str = "float32"
 
     @property
     def steps_per_iteration(self) -> int:
@@ -181,7 +185,12 @@ class RunConfig:
         return self.env.noise
 
     def to_dict(self) -> dict[str, Any]:
-        return _jsonable(dataclasses.asdict(self))
+        """Every field, less those of FIELDS_OMITTED_AT_DEFAULT at their default."""
+        data = _jsonable(dataclasses.asdict(self))
+        for (section, name), default in FIELDS_OMITTED_AT_DEFAULT.items():
+            if data[section][name] == default:
+                del data[section][name]
+        return data
 
     def canonical_json(self) -> str:
         return _canonical(self.to_dict())
@@ -312,6 +321,13 @@ def config_from_dict(data: dict[str, Any]) -> RunConfig:
 FIELDS_ADDED_AS_BEFORE: dict[tuple[str, str], Any] = {
     ("env", "failure_forfeits_progress"): False,
     ("train", "actor_agent_id"): False,
+}
+
+
+# Fields added after runs were recorded whose default does what those runs did: left out of the
+# canonical JSON at that default, so every recorded run keeps its identity.
+FIELDS_OMITTED_AT_DEFAULT: dict[tuple[str, str], Any] = {
+    ("train", "compute_dtype"): "float32",
 }
 
 
@@ -473,6 +489,10 @@ def validate_ranges(config: RunConfig) -> None:
             "train.hidden_sizes",
             list(train.hidden_sizes),
             f"{layers[0]} to {layers[1]} layer widths, each in [{widths[0]}, {widths[1]}]",
+        )
+    if train.compute_dtype not in COMPUTE_DTYPES:
+        raise ConfigError(
+            "train.compute_dtype", train.compute_dtype, f"one of {list(COMPUTE_DTYPES)}"
         )
     if config.eval.protocol not in EVAL_PROTOCOLS:
         raise ConfigError("eval.protocol", config.eval.protocol, f"one of {list(EVAL_PROTOCOLS)}")

@@ -28,11 +28,13 @@ class Critics:
 
     cost_loss_on: a 0/1 switch (may be traced) on the cost critic's term of Eq. 35; off, the
     cost critic gets no gradient and never moves (TASRP's use_cost 0 in a run batch).
+    compute_dtype: the torsos' matmul and activation dtype (`networks.MLP`).
     """
 
     hidden_sizes: Sequence[int]
     uses_cost: bool
     cost_loss_on: Any = 1.0
+    compute_dtype: str = "float32"
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -40,7 +42,7 @@ class Critics:
 
     @property
     def module(self) -> ValueCritic:
-        return ValueCritic(tuple(self.hidden_sizes))
+        return ValueCritic(tuple(self.hidden_sizes), self.compute_dtype)
 
     def init(self, key: Array, input_size: int) -> dict[str, Any]:
         """Independent parameters per critic; each critic's key depends on its name only, so

@@ -306,7 +306,9 @@ def build_heterogeneous(
     """
     train = config.train
     actors = stacked_actors(train, num_agents)
-    critics = Critics(tuple(train.hidden_sizes), uses_cost=uses_cost)
+    critics = Critics(
+        tuple(train.hidden_sizes), uses_cost=uses_cost, compute_dtype=train.compute_dtype
+    )
     critic_tx = make_optimizer(train)
 
     def init(key: Array, obs_size: int, critic_input_size: int) -> LearnerState:

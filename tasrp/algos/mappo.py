@@ -34,7 +34,9 @@ def build_mappo(config: RunConfig) -> Algorithm:
     """MAPPO with the shared hyper-parameters of config.train."""
     train = config.train
     actor = gaussian_actor(train, ACTION_SIZE)
-    critics = Critics(tuple(train.hidden_sizes), uses_cost=False)
+    critics = Critics(
+        tuple(train.hidden_sizes), uses_cost=False, compute_dtype=train.compute_dtype
+    )
     actor_tx, critic_tx = make_optimizer(train), make_optimizer(train)
 
     def init(key: Array, obs_size: int, critic_input_size: int) -> LearnerState:

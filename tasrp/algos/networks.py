@@ -39,26 +39,35 @@ def actor_input_size(obs_size: int, train: TrainConfig, agents: int) -> int:
     return obs_size + (agents if train.actor_agent_id else 0)
 
 
-def dense(features: int, gain: float, name: str | None = None) -> nn.Dense:
-    """Dense layer with orthogonal(gain) kernel and zero bias."""
+def dense(features: int, gain: float, name: str | None = None, dtype: Any = None) -> nn.Dense:
+    """Dense layer with orthogonal(gain) kernel and zero bias; float32 parameters, computed in
+    `dtype` (None: the inputs' dtype)."""
     return nn.Dense(
         features,
         kernel_init=nn.initializers.orthogonal(gain),
         bias_init=nn.initializers.zeros,
         name=name,
+        dtype=dtype,
     )
 
 
 class MLP(nn.Module):
-    """Hidden layers with ELU activations: `[..., in] -> [..., hidden_sizes[-1]]`."""
+    """Hidden layers with ELU activations: `[..., in] -> [..., hidden_sizes[-1]]` float32.
+
+    compute_dtype (`train.compute_dtype`): the dtype of the hidden matmuls and activations.
+    With bfloat16 the inputs and float32 kernels are cast down for each layer (the matmul
+    accumulates in float32 on the GPU) and the features come back as float32, so every head
+    and loss stays in float32; the gradients reach the parameters as float32.
+    """
 
     hidden_sizes: Sequence[int]
+    compute_dtype: str = "float32"
 
     @nn.compact
     def __call__(self, x: Array) -> Array:
         for width in self.hidden_sizes:
-            x = nn.elu(dense(width, HIDDEN_GAIN)(x))
-        return x
+            x = nn.elu(dense(width, HIDDEN_GAIN, dtype=jnp.dtype(self.compute_dtype))(x))
+        return x.astype(jnp.float32)
 
 
 def bounded_log_std(raw: Array, min_log_std: float, max_log_std: float) -> Array:
@@ -123,17 +132,18 @@ def policy_std(params: Any, min_log_std: float, max_log_std: float) -> Array:
 
 class GaussianActor(nn.Module):
     """Monolithic actor: `obs [..., O] -> (mean [..., act], log_std [act])`, the log-std
-    clamped to [min_log_std, max_log_std]."""
+    clamped to [min_log_std, max_log_std]; the encoder computed in compute_dtype (`MLP`)."""
 
     hidden_sizes: Sequence[int]
     action_size: int
     init_log_std: float
     min_log_std: float
     max_log_std: float
+    compute_dtype: str = "float32"
 
     @nn.compact
     def __call__(self, obs: Array) -> tuple[Array, Array]:
-        features = MLP(self.hidden_sizes, name="encoder")(obs)
+        features = MLP(self.hidden_sizes, self.compute_dtype, name="encoder")(obs)
         mean = dense(self.action_size, POLICY_GAIN, name="mean")(features)
         log_std = LogStd(
             self.action_size, self.init_log_std, self.min_log_std, self.max_log_std, name="log_std"
@@ -142,24 +152,28 @@ class GaussianActor(nn.Module):
 
 
 def gaussian_actor(train: TrainConfig, action_size: int) -> GaussianActor:
-    """The Gaussian actor of config.train's sizes, initial log-std and log-std bounds."""
+    """The Gaussian actor of config.train's sizes, initial log-std, log-std bounds and compute
+    dtype."""
     return GaussianActor(
         tuple(train.hidden_sizes),
         action_size,
         train.init_log_std,
         train.min_log_std,
         train.max_log_std,
+        train.compute_dtype,
     )
 
 
 class ValueCritic(nn.Module):
-    """Centralised critic: `[..., critic_input] -> [...]` (a scalar per input row)."""
+    """Centralised critic: `[..., critic_input] -> [...]` (a scalar per input row); the torso
+    computed in compute_dtype (`MLP`)."""
 
     hidden_sizes: Sequence[int]
+    compute_dtype: str = "float32"
 
     @nn.compact
     def __call__(self, x: Array) -> Array:
-        features = MLP(self.hidden_sizes, name="torso")(x)
+        features = MLP(self.hidden_sizes, self.compute_dtype, name="torso")(x)
         return dense(1, VALUE_GAIN, name="value")(features)[..., 0]
 
 

@@ -61,17 +61,19 @@ class TasrpHeads(NamedTuple):
 
 class TasrpActor(nn.Module):
     """Shared encoder phi with tracking, safety-residual and gate heads (section 4.2); every
-    variant has all of them (use_residual selects whether the mean uses them)."""
+    variant has all of them (use_residual selects whether the mean uses them). The encoder
+    is computed in compute_dtype, the heads in float32 (`networks.MLP`)."""
 
     hidden_sizes: Sequence[int]
     init_log_std: float
     residual_max: float
     min_log_std: float
     max_log_std: float
+    compute_dtype: str = "float32"
 
     @nn.compact
     def __call__(self, obs: Array) -> TasrpHeads:
-        features = MLP(self.hidden_sizes, name="encoder")(obs)
+        features = MLP(self.hidden_sizes, self.compute_dtype, name="encoder")(obs)
         tracking = dense(ACTION_SIZE, POLICY_GAIN, name="tracking")(features)
         log_std = LogStd(
             ACTION_SIZE, self.init_log_std, self.min_log_std, self.max_log_std, name="log_std"
@@ -220,8 +222,14 @@ def build_tasrp(config: RunConfig, switches: TasrpSwitches | None = None) -> Alg
         cfg.residual_max,
         train.min_log_std,
         train.max_log_std,
+        train.compute_dtype,
     )
-    critics = Critics(tuple(train.hidden_sizes), uses_cost=True, cost_loss_on=switches.use_cost)
+    critics = Critics(
+        tuple(train.hidden_sizes),
+        uses_cost=True,
+        cost_loss_on=switches.use_cost,
+        compute_dtype=train.compute_dtype,
+    )
     actor_tx, critic_tx = make_optimizer(train), make_optimizer(train)
     policy = partial(tasrp_policy, actor, cfg, env, switches, train.actor_agent_id)
     actor_loss = partial(tasrp_actor_loss, policy, cfg, switches, train, env)
