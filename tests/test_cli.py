@@ -177,10 +177,10 @@ def test_db_upgrade_creates_and_current_reports(tmp_path):
     target = str(tmp_path / "new.db")
     created = _invoke("db", "upgrade", "--db", target, "--json")
     assert created.exit_code == 0, created.output
-    assert json.loads(created.stdout)["revision"] == "0003"
+    assert json.loads(created.stdout)["revision"] == "0004"
     current = _invoke("db", "current", "--db", target, "--json")
     assert json.loads(current.stdout) == {
-        "database": f"sqlite:///{target}", "revision": "0003", "head": "0003"
+        "database": f"sqlite:///{target}", "revision": "0004", "head": "0004"
     }
 
 

@@ -114,7 +114,7 @@ def test_reading_commands_refuse_an_old_schema_and_change_nothing(tmp_path):
     for command in (("status",), ("runs", "list"), ("export", "runs")):
         result = run_tasrp(*command, "--db", "old.db", cwd=tmp_path)
         assert result.returncode == 1
-        assert "behind '0003': run `tasrp db upgrade`" in one_line(result.stderr)
+        assert "behind '0004': run `tasrp db upgrade`" in one_line(result.stderr)
     assert sha256(path) == before
     engine = create_database_engine(f"sqlite:///{path}")
     assert schema_revision(engine) == "0002"

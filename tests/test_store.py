@@ -35,8 +35,8 @@ def _tables(engine) -> set[str]:
     return set(inspect(engine).get_table_names()) - {"alembic_version"}
 
 
-def test_the_shipped_revisions_end_at_the_attempts_table():
-    assert head_revision() == "0003"
+def test_the_shipped_revisions_end_at_the_attempts_device_group():
+    assert head_revision() == "0004"
 
 
 def test_empty_database_is_upgraded_to_head_on_open(db):
@@ -115,6 +115,39 @@ def test_runs_from_before_the_attempts_table_keep_their_rows_and_get_no_attempts
     assert "attempts" not in _tables(engine)
     with engine.connect() as connection:
         assert connection.execute(text("SELECT count(*) FROM runs")).scalar() == 1
+    engine.dispose()
+
+
+def test_attempts_recorded_before_device_groups_keep_their_device_time(db_target):
+    """0004: a database at 0003 with a closed attempt gains `attempts.device_group`, NULL
+    for that row, whose device time stays as recorded (no backfill); the way back drops
+    only the column."""
+    engine = create_database_engine(database_url(db_target))
+    upgrade_schema(engine, "0003")
+    with engine.begin() as connection:
+        connection.execute(
+            text(
+                "INSERT INTO runs (config_hash, config_json, algorithm, scenario, noise, seed, "
+                "total_env_steps, created_at, wall_time_s, device_time_s) VALUES ('h', '{}', "
+                "'macpo', 'mixed', 'clean', 0, 1152, 0, 1250.0, 416.7)"
+            )
+        )
+        connection.execute(
+            text(
+                "INSERT INTO attempts (run_id, number, worker_id, outcome, started_at, ended_at, "
+                "env_steps_start, wall_time_s, device_time_s) VALUES (1, 1, 'w', 'done', 0, "
+                "1250, 0, 1250.0, 416.7)"
+            )
+        )
+    upgrade_schema(engine, "head")
+    with engine.connect() as connection:
+        row = connection.execute(text("SELECT device_group, device_time_s FROM attempts")).one()
+        assert tuple(row) == (None, 416.7)
+        assert connection.execute(text("SELECT device_time_s FROM runs")).scalar() == 416.7
+    downgrade_schema(engine, "0003")
+    assert "device_group" not in {c["name"] for c in inspect(engine).get_columns("attempts")}
+    with engine.connect() as connection:
+        assert connection.execute(text("SELECT count(*) FROM attempts")).scalar() == 1
     engine.dispose()
 
 

@@ -112,8 +112,8 @@ class Run(Base):
 
     # Progress and cost.
     wall_time_s: Mapped[float] = mapped_column(Double, default=0.0, server_default="0")
-    # Per attempt, wall time / runs sharing the device (run-batch members x workers on the
-    # device); NULL where an attempt before schema 0002 left that number unrecorded.
+    # The sum of its attempts' device time (`Attempt.device_group`); NULL where an attempt
+    # before schema 0002 left it unrecorded.
     device_time_s: Mapped[float | None] = mapped_column(Double, default=0.0)
     env_steps_done: Mapped[int] = mapped_column(BigInteger, default=0, server_default="0")
     steps_per_second: Mapped[float | None] = mapped_column(Double)
@@ -132,6 +132,11 @@ class Attempt(Base):
     `runs.attempts`, but has its row). `outcome` is `running` until the attempt ends:
     `done`, `released` (stopped and put back), `retry` (failed, queued again), `failed`, or
     `lost` (its lease expired; wall time unknown).
+
+    `device_group` names the device the attempt's worker shared with others (schema 0004;
+    NULL: its worker had the device to itself, or the row is older): an attempt's device
+    time is its wall time shared among the attempts of its group open at each instant
+    (tasrp.platform.queue.device_share).
     """
 
     __tablename__ = "attempts"
@@ -147,6 +152,7 @@ class Attempt(Base):
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), index=True)
     number: Mapped[int] = mapped_column(Integer)
     worker_id: Mapped[str] = mapped_column(String(200))
+    device_group: Mapped[str | None] = mapped_column(String(200), index=True)
     outcome: Mapped[str] = mapped_column(String(10), default="running")
     started_at: Mapped[float] = mapped_column(Double)
     ended_at: Mapped[float | None] = mapped_column(Double)
