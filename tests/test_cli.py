@@ -184,6 +184,17 @@ def test_db_upgrade_creates_and_current_reports(tmp_path):
     }
 
 
+@pytest.mark.parametrize("value", ["", "  ", "x" * 201])
+def test_a_bad_device_group_is_one_line_of_bad_input_before_the_database_opens(
+    tmp_path, value
+):
+    result = _invoke("worker", "--db", str(tmp_path / "none.db"), "--device-group", value)
+    assert result.exit_code == 2, result.output
+    [line] = result.stderr.splitlines()
+    assert line.startswith("tasrp: --device-group: a device group is 1 to 200 printable ")
+    assert not (tmp_path / "none.db").exists()
+
+
 def test_worker_for_an_unknown_experiment_is_bad_input(results_db):
     result = _invoke("worker", "--db", str(results_db), "--experiment", "nope")
     assert result.exit_code == 2

@@ -13,6 +13,7 @@ from tasrp.contract import LeaseLost
 from tasrp.platform.queue import (
     claim_batch,
     complete_run,
+    device_share,
     enqueue_grid,
     experiment_id,
     fail_run,
@@ -216,19 +217,110 @@ def test_release_gives_the_run_back_without_using_an_attempt(db):
     assert run.lease_expires_at is None
 
 
-def test_device_time_divides_each_attempts_wall_time_by_the_runs_sharing_the_device(db):
+def _elapse(db, seconds: float) -> None:
+    """`seconds` pass for the attempt rows: every attempt's start and end move that much
+    into the past (planted times; the database's clock is not waited on)."""
+    with db.session() as session:
+        session.execute(
+            update(Attempt).values(
+                started_at=Attempt.started_at - seconds, ended_at=Attempt.ended_at - seconds
+            )
+        )
+
+
+def _device_times(db) -> list[float | None]:
+    return [run.device_time_s for run in _runs(db)]
+
+
+def test_device_share_is_the_mean_of_one_over_the_attempts_open():
+    assert device_share(0.0, 10.0, []) == 1.0
+    assert device_share(0.0, 10.0, [(-5.0, None)]) == 0.5  # open until the end
+    assert device_share(0.0, 10.0, [(-5.0, 5.0)]) == pytest.approx(0.75)  # alone from 5
+    assert device_share(0.0, 10.0, [(2.0, 4.0), (3.0, None)]) == pytest.approx(
+        (2 * 1 + 1 * 1 / 2 + 1 * 1 / 3 + 6 * 1 / 2) / 10
+    )
+    assert device_share(0.0, 10.0, [(-9.0, -1.0), (10.0, None)]) == 1.0  # before, after
+    assert device_share(3.0, 3.0, [(1.0, None), (2.0, 2.5)]) == 0.5  # no time: at the end
+
+
+def test_a_worker_alone_has_the_device_and_its_batch_shares_it(db):
+    # Workers without a device group share with no one but their own batch's members.
+    enqueue_grid(db, tiny_grid(seeds="[0, 1, 2, 3]", max_attempts=2))
+    batch = claim_batch(db, "w", 3)
+    other = claim_one(db, "v")  # another worker, no group: its own device
+    _elapse(db, 900.0)
+    for lease in batch:
+        complete_run(db, lease, 900.0)
+    complete_run(db, other, 900.0)
+    assert _device_times(db) == pytest.approx([300.0, 300.0, 300.0, 900.0], rel=1e-3)
+    assert [run.wall_time_s for run in _runs(db)] == [900.0] * 4
+
+
+def test_a_worker_whose_sibling_idles_has_the_device_alone_meanwhile(db):
+    # Issue 31: two workers on one GPU; the second's queue runs dry half way. The first
+    # used to be charged half of the card throughout (wall time / 2 workers).
     enqueue_grid(db, tiny_grid(seeds="[0, 1]", max_attempts=2))
-    release_run(db, claim_one(db, "w", run_id=1), 6.0, sharing=3)
-    fail_run(db, claim_one(db, "w", run_id=1), "crash", 4.0, sharing=2)
-    complete_run(db, claim_one(db, "w", run_id=1), 1.0)
-    run = _run(db, 1)
-    assert (run.wall_time_s, run.device_time_s) == (11.0, pytest.approx(2.0 + 2.0 + 1.0))
+    busy = claim_one(db, "gpu0-w0", device_group="host-1-gpu0")
+    sibling = claim_one(db, "gpu0-w1", device_group="host-1-gpu0")
+    _elapse(db, 5000.0)
+    complete_run(db, sibling, 5000.0)  # nothing left to claim: w1 idles from here
+    _elapse(db, 5000.0)
+    complete_run(db, busy, 10_000.0)
+    assert _device_times(db) == pytest.approx([2500.0 + 5000.0, 2500.0], rel=1e-3)
+    assert sum(_device_times(db)) == pytest.approx(10_000.0, rel=1e-3)  # the card's time
+    assert [a.device_group for a in _attempts(db, 1) + _attempts(db, 2)] == ["host-1-gpu0"] * 2
+
+
+def test_workers_busy_together_share_the_device_evenly_and_other_groups_do_not_count(db):
+    enqueue_grid(db, tiny_grid(seeds="[0, 1, 2, 3]", max_attempts=2))
+    first = claim_one(db, "a", device_group="gpu0")
+    second = claim_one(db, "b", device_group="gpu0")
+    elsewhere = claim_one(db, "c", device_group="gpu1")
+    _elapse(db, 1000.0)
+    late = claim_one(db, "d", device_group="gpu0")  # joins for the last 1000 s
+    _elapse(db, 1000.0)
+    for lease, wall in ((first, 2000.0), (second, 2000.0), (elsewhere, 2000.0), (late, 1000.0)):
+        complete_run(db, lease, wall)
+    third = 1000.0 / 3
+    assert _device_times(db) == pytest.approx(
+        [500.0 + third, 500.0 + third, 2000.0, third], rel=1e-3
+    )
+
+
+def test_a_batch_and_a_sibling_share_the_device_by_attempts_open_summing_to_its_time(db):
+    enqueue_grid(db, tiny_grid(seeds="[0, 1, 2, 3]", max_attempts=2))
+    batch = claim_batch(db, "w0", 3, device_group="gpu0")
+    sibling = claim_one(db, "w1", device_group="gpu0")
+    _elapse(db, 1200.0)
+    fail_run(db, sibling, "crash", 1200.0)  # failed, released or done: the same share
+    _elapse(db, 600.0)
+    release_run(db, batch[0], 1800.0)
+    for lease in batch[1:]:
+        complete_run(db, lease, 1800.0)
+    assert _device_times(db) == pytest.approx([500.0, 500.0, 500.0, 300.0], rel=1e-3)
+    assert sum(_device_times(db)) == pytest.approx(1800.0, rel=1e-3)
+    for run_id, device in zip((1, 2, 3, 4), _device_times(db), strict=True):
+        assert [a.device_time_s for a in _attempts(db, run_id)] == [device]
+
+
+def test_device_time_accumulates_over_attempts_and_unknown_stays_unknown(db):
+    enqueue_grid(db, tiny_grid(seeds="[0, 1, 2]", max_attempts=2))
+    holder = claim_one(db, "w1", run_id=2, device_group="gpu0")
+    lease = claim_one(db, "w", run_id=1, device_group="gpu0")
+    _elapse(db, 600.0)
+    release_run(db, lease, 600.0)  # shared with run 2 throughout
+    fail_run(db, claim_one(db, "w", run_id=1, device_group="gpu0"), "crash", 0.0)
     with db.session() as session:  # as schema 0002 leaves a run trained before it
         session.execute(update(Run).where(Run.id == 2).values(device_time_s=None))
-    complete_run(db, claim_one(db, "w", run_id=2), 5.0, sharing=5)
-    assert (_run(db, 2).wall_time_s, _run(db, 2).device_time_s) == (5.0, None)
-    with pytest.raises(ValueError, match="sharing the device"):
-        complete_run(db, claim_one(db, "w"), 1.0, sharing=0)
+    lease = claim_one(db, "w", run_id=1, device_group="gpu0")
+    _elapse(db, 400.0)
+    complete_run(db, holder, 1000.0)
+    complete_run(db, lease, 400.0)
+    run = _run(db, 1)
+    assert (run.wall_time_s, run.device_time_s) == (1000.0, pytest.approx(500.0, rel=1e-3))
+    assert (_run(db, 2).wall_time_s, _run(db, 2).device_time_s) == (1000.0, None)
+    with pytest.raises(ValueError, match="wall time"):
+        complete_run(db, claim_one(db, "w"), -1.0)
 
 
 def _device(name: str, commit: str) -> dict[str, object]:
@@ -246,23 +338,23 @@ def test_every_claim_leaves_an_attempt_row_with_its_own_provenance_and_time(db):
     assert (open_attempt.outcome, open_attempt.ended_at, open_attempt.env_steps_start) == (
         "running", None, 0,
     )
-    release_run(db, first, 6.0, sharing=3)
+    release_run(db, first, 6.0)
     second = claim_one(db, "h200-w1")
     report_progress(db, second, 800, 1152, 10.0)
     fail_run(db, second, "RuntimeError: boom", 4.0)
     third = claim_one(db, "h100-w0")
     record_provenance(db, third, _device("NVIDIA H100 80GB HBM3 x1", "bbb2222"))
     report_progress(db, third, 1152, 1152, 10.0)
-    complete_run(db, third, 2.0, sharing=2)
+    complete_run(db, third, 2.0)
     rows = _attempts(db, 1)
     assert [(a.number, a.worker_id, a.outcome) for a in rows] == [
         (1, "h200-w0", "released"), (2, "h200-w1", "retry"), (3, "h100-w0", "done"),
     ]
     assert [(a.env_steps_start, a.env_steps_end) for a in rows] == [(0, 400), (400, 800),
                                                                    (800, 1152)]
-    assert [(a.wall_time_s, a.device_time_s) for a in rows] == [
-        (6.0, pytest.approx(2.0)), (4.0, 4.0), (2.0, 1.0),
-    ]
+    assert [(a.wall_time_s, a.device_time_s) for a in rows] == [(6.0, 6.0), (4.0, 4.0),
+                                                               (2.0, 2.0)]
+    assert [a.device_group for a in rows] == [None] * 3  # workers that had the device alone
     assert [(a.device_name, a.git_commit) for a in rows] == [
         ("NVIDIA H200 x1", "aaa1111"), (None, None), ("NVIDIA H100 80GB HBM3 x1", "bbb2222"),
     ]

@@ -24,10 +24,10 @@ from sqlalchemy import select, update
 from tasrp.contract import EvaluationRow, JobContext, JobStopped, LeaseLost
 from tasrp.platform.executors import (
     default_worker_count,
+    device_groups,
     start_local_workers,
     visible_gpus,
     worker_environments,
-    workers_per_device,
 )
 from tasrp.platform.provenance import capture, git_state, package_versions
 from tasrp.platform.queue import enqueue_grid
@@ -38,7 +38,8 @@ from tasrp.platform.worker import (
     install_stop_signals,
     run_worker,
 )
-from tasrp.store.schema import Run
+from tasrp.store.clock import db_epoch
+from tasrp.store.schema import Attempt, Run
 
 
 def _run(db, run_id: int = 1) -> Run:
@@ -292,10 +293,10 @@ def test_workers_sharing_gpus_do_not_preallocate():
     assert {e["XLA_PYTHON_CLIENT_PREALLOCATE"] for e in envs} == {"false"}
 
 
-def test_each_worker_knows_how_many_workers_share_its_device():
-    assert workers_per_device(worker_environments(3, ["4", "7"], {})) == [2, 1, 2]
-    assert workers_per_device(worker_environments(2, ["0", "1"], {})) == [1, 1]
-    assert workers_per_device(worker_environments(2, [], {})) == [2, 2]  # all share the CPU
+def test_each_worker_gets_the_device_group_of_the_gpu_it_is_pinned_to():
+    assert device_groups(3, ["4", "7"], "h-1") == ["h-1-gpu4", "h-1-gpu7", "h-1-gpu4"]
+    assert device_groups(2, ["0", "1"], "h-1") == ["h-1-gpu0", "h-1-gpu1"]
+    assert device_groups(2, [], "h-1") == ["h-1-cpu", "h-1-cpu"]  # all share the CPU
 
 
 def test_cpu_workers_are_not_pinned():
@@ -410,24 +411,40 @@ def test_a_batch_trains_the_runs_of_one_batch_key_in_one_call(db, db_target, tmp
     assert all(r.git_commit == capture(with_device=False).git_commit for r in runs)
 
 
-def test_a_members_device_time_is_the_wall_time_over_the_runs_sharing_the_device(
+def test_a_members_device_time_is_its_share_among_the_attempts_of_its_device_group(
     db, db_target, tmp_path
 ):
+    # Issue 31: a sibling worker on the same GPU holds run 2, then idles for the second half
+    # of the batch's time; the batch of three shares the card with it, then has it alone.
     _batches_fixture(db)
+    group = "host-9-gpu0"
+    claim_one(db, "w-sibling", run_id=2, device_group=group)
 
-    def group(configs, contexts, on_outcome=None):
-        time.sleep(0.05)  # a measurable wall time
+    def planted(configs, contexts, on_outcome=None):
+        with db.session() as session:  # 3,000 s pass; the sibling's attempt ends at 1,500
+            now = session.scalar(select(db_epoch()))
+            session.execute(update(Attempt).values(started_at=now - 3000.0))
+            session.execute(
+                update(Attempt).where(Attempt.run_id == 2).values(
+                    outcome="done", ended_at=now - 1500.0
+                )
+            )
         for config, ctx in zip(configs, contexts, strict=True):
             _complete(config, ctx)
         return [None] * len(configs)
 
-    options = _options(db_target, tmp_path, batch=3, device_workers=2, max_runs=3)
-    run_worker(options, execute_batch=group)
-    for run in (_run(db, i) for i in (1, 3, 4)):  # one batch of three, two workers on the card
-        assert run.wall_time_s >= 0.05
-        assert run.device_time_s == pytest.approx(run.wall_time_s / 6)
-    with pytest.raises(ValueError, match="device_workers"):
-        run_worker(_options(db_target, tmp_path, device_workers=0), execute_batch=RETURNS)
+    options = _options(db_target, tmp_path, batch=3, device_group=group, max_runs=3)
+    run_worker(options, execute_batch=planted)
+    share = (1500.0 / 4 + 1500.0 / 3) / 3000.0  # was 1 / (3 members x 2 workers)
+    for run in (_run(db, i) for i in (1, 3, 4)):
+        assert run.status == "done" and run.wall_time_s > 0
+        assert run.device_time_s == pytest.approx(run.wall_time_s * share, rel=1e-3)
+    with db.session(write=False) as session:
+        groups = session.scalars(select(Attempt.device_group).order_by(Attempt.run_id)).all()
+    assert groups == [group] * 4
+    for bad in ("", "   ", "x" * 201, "gpu\n0"):
+        with pytest.raises(ValueError, match="device group"):
+            run_worker(_options(db_target, tmp_path, device_group=bad), execute_batch=RETURNS)
 
 
 def test_batches_stay_within_size_and_max_runs(db, db_target, tmp_path):
@@ -561,7 +578,8 @@ def test_local_workers_are_started_with_the_batch_size(monkeypatch, tmp_path):
     for worker in workers:
         worker.close()
     assert [command[command.index("--batch") + 1] for command, _ in started] == ["3", "3"]
-    assert [command[command.index("--device-workers") + 1] for command, _ in started] == ["2", "2"]
+    groups = [command[command.index("--device-group") + 1] for command, _ in started]
+    assert groups == [f"{os.uname().nodename}-{os.getpid()}-cpu"] * 2  # both on the CPU
     assert all(env["TASRP_DB"] == "sqlite:///secret.db" for _, env in started)
     started.clear()
     for worker in start_local_workers(

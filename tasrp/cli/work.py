@@ -279,15 +279,16 @@ def worker(
     checkpoints: CheckpointsOption = Path("checkpoints"),
     lease_seconds: LeaseOption = 60.0,
     batch: BatchOption = "1",
-    device_workers: Annotated[
-        int,
+    device_group: Annotated[
+        str | None,
         typer.Option(
-            min=1,
-            help="Workers sharing this one's device (its GPU, or the CPU without one): a run's "
-            "device time is its wall time over this times its batch's size (Table 8). "
-            "`tasrp run` sets it for the workers it starts.",
+            help="Name of the device this worker shares with other workers (its GPU, or the "
+            "CPU): give theirs the same name. An attempt's device time is its wall time "
+            "shared among the attempts of its group open at each instant (Table 8). "
+            "`tasrp run` names one per GPU for the workers it starts [default: none, the "
+            "device is this worker's alone].",
         ),
-    ] = 1,
+    ] = None,
     as_json: JsonOption = False,
 ) -> None:
     """Claim and execute queued runs until none is left (join from any shell or host).
@@ -305,10 +306,15 @@ def worker(
     with stdout_to_stderr():
         from tasrp.platform.worker import (
             WorkerOptions,
+            check_device_group,
             default_worker_id,
             install_stop_signals,
             run_worker,
         )
+    try:
+        check_device_group(device_group)
+    except ValueError as err:
+        fail(f"--device-group: {err}", EXIT_BAD_INPUT)
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     logging.getLogger("alembic").setLevel(logging.WARNING)  # its per-open INFO lines are noise
@@ -323,7 +329,7 @@ def worker(
         wait=wait,
         poll_seconds=poll_seconds,
         batch=batch_size,
-        device_workers=device_workers,
+        device_group=device_group,
     )
     stop = threading.Event()
     install_stop_signals(stop)

@@ -62,11 +62,13 @@ def worker_environments(count: int, gpus: list[str], base: dict[str, str]) -> li
     return environments
 
 
-def workers_per_device(environments: list[dict[str, str]]) -> list[int]:
-    """For each worker of `worker_environments`, how many workers share its device: those
-    pinned to its GPU, or all of them where none is pinned (the CPU)."""
-    pinned = [env.get("CUDA_VISIBLE_DEVICES") for env in environments]
-    return [pinned.count(device) for device in pinned]
+def device_groups(count: int, gpus: list[str], name: str) -> list[str]:
+    """The device group (`tasrp worker --device-group`) of each of `worker_environments`'
+    workers: `name` and the GPU it is pinned to, or `name-cpu` for all of them where there
+    are no GPUs (they share the CPU). `name` tells this process's groups from another's."""
+    if not gpus:
+        return [f"{name}-cpu"] * count
+    return [f"{name}-gpu{gpus[index % len(gpus)]}" for index in range(count)]
 
 
 @dataclass
@@ -97,7 +99,7 @@ def start_local_workers(
 ) -> list[LocalWorker]:
     """Start `count` `tasrp worker` subprocesses that claim runs of `experiments` (one or
     several grids' names), logging to `log_dir` (each training run batches of up to
-    `batch` runs, or 'auto').
+    `batch` runs, or 'auto'), each in the device group of its GPU (`device_groups`).
 
     The database URL travels in the TASRP_DB environment variable, never on a command
     line, where `ps` would show a password.
@@ -107,9 +109,10 @@ def start_local_workers(
     base = {**os.environ, "TASRP_DB": db_url}
     workers = []
     environments = worker_environments(count, gpus, base)
-    sharing = workers_per_device(environments)
+    name = f"{os.uname().nodename}-{os.getpid()}"
+    groups = device_groups(count, gpus, name)
     for index, env in enumerate(environments):
-        worker_id = f"{os.uname().nodename}-{os.getpid()}-w{index}"
+        worker_id = f"{name}-w{index}"
         log_path = log_dir / f"{worker_id}.log"
         log_file = log_path.open("ab")
         command = [
@@ -119,7 +122,7 @@ def start_local_workers(
             "--checkpoints", str(checkpoints),
             "--lease-seconds", str(lease_seconds),
             "--batch", str(batch),
-            "--device-workers", str(sharing[index]),
+            "--device-group", groups[index],
         ]
         process = subprocess.Popen(
             command, env=env, stdout=log_file, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL

@@ -191,7 +191,7 @@ def _close_attempt(
     outcome: str,
     now: Any,
     wall_time_s: float | None = None,
-    sharing: int = 1,
+    device_time_s: float | None = None,
 ) -> None:
     """End the run's open attempt row (if it has one: runs claimed before schema 0003 do
     not) with `outcome`, its time and the env steps the run stands at."""
@@ -204,9 +204,68 @@ def _close_attempt(
             ended_at=now,
             env_steps_end=env_steps,
             wall_time_s=wall_time_s,
-            device_time_s=None if wall_time_s is None else wall_time_s / sharing,
+            device_time_s=device_time_s,
         )
     )
+
+
+def device_share(start: float, end: float, others: list[tuple[float, float | None]]) -> float:
+    """The attempt's mean share of its device over [start, end]:
+
+        share = 1 / (end - start) * integral from start to end of dt / n(t)
+
+    where n(t) is 1 (the attempt itself) plus the `others` (started_at, ended_at) open at t
+    (started_at <= t < ended_at; one without an end is open until `end`). Where the
+    interval is empty, 1 / n(end).
+    """
+    clipped = [(max(a, start), end if b is None else min(b, end)) for a, b in others]
+    clipped = [(a, b) for a, b in clipped if a < b]
+    if end <= start:
+        return 1.0 / (1 + sum(1 for a, b in others if a <= end and (b is None or b > end)))
+    events = sorted([(a, 1) for a, _ in clipped] + [(b, -1) for _, b in clipped])
+    total, open_now, at = 0.0, 1, start
+    for when, change in events:
+        total += (when - at) / open_now
+        open_now, at = open_now + change, when
+    total += (end - at) / open_now
+    return total / (end - start)
+
+
+def _device_time(session: Session, run_id: int, now: float, wall_time_s: float) -> float:
+    """The device time of the run's open attempt, ending at `now`: its wall time times its
+    mean share of the device (`device_share`).
+
+    The attempts that share it are those of its `device_group` (the workers one GPU holds:
+    `tasrp run` gives its workers one group per GPU, `tasrp worker --device-group` by hand);
+    an attempt without a group shares only with its own worker's (its run batch's other
+    members). Each attempt open at an instant gets an equal part of it, so over every
+    attempt of a group the device times add up to the time anything of it was open, and a
+    worker whose siblings hold nothing has the device alone. A run batch's K members are K
+    attempts open together: while the batch runs alone each gets 1 / K. The intervals are
+    the attempts' `started_at` and `ended_at` (an open attempt's end is `now`) on the
+    database's clock; the wall time is the worker's. An attempt without a row (claimed
+    before schema 0003) has the device alone."""
+    mine = session.execute(
+        select(Attempt.id, Attempt.started_at, Attempt.worker_id, Attempt.device_group)
+        .where(_open_attempt(run_id))
+        .order_by(Attempt.number.desc())
+        .limit(1)
+    ).first()
+    if mine is None:
+        return wall_time_s
+    if mine.device_group is None:
+        group = Attempt.device_group.is_(None) & (Attempt.worker_id == mine.worker_id)
+    else:
+        group = Attempt.device_group == mine.device_group
+    others = session.execute(
+        select(Attempt.started_at, Attempt.ended_at).where(
+            group,
+            Attempt.id != mine.id,
+            Attempt.started_at < now,
+            Attempt.ended_at.is_(None) | (Attempt.ended_at > mine.started_at),
+        )
+    ).all()
+    return wall_time_s * device_share(mine.started_at, now, [tuple(row) for row in others])
 
 
 @functools.lru_cache(maxsize=256)
@@ -232,6 +291,7 @@ def claim_batch(
     lease_seconds: float = DEFAULT_LEASE_SECONDS,
     experiment: ExperimentScope = None,
     run_id: int | None = None,
+    device_group: str | None = None,
 ) -> list[Lease]:
     """Atomically take the oldest queued run (of `experiment`: one id or several, see
     ExperimentScope; or run `run_id` itself) and
@@ -240,7 +300,8 @@ def claim_batch(
     `claim_batch(db, worker_id, 1)`.
 
     `size` may be a function of the lead's config_json (a size that depends on the lead's
-    config, e.g. what fits the device); it must give at least 1.
+    config, e.g. what fits the device); it must give at least 1. `device_group` goes on the
+    attempt rows: the device the worker shares with others (`_device_time`).
 
     Expired leases are reclaimed first, in the same transaction. One transaction, so two
     workers that start together never split a batch between them: SQLite's
@@ -254,7 +315,7 @@ def claim_batch(
         if db.dialect == "postgresql" and not (isinstance(size, int) and size == 1):
             session.execute(select(func.pg_advisory_xact_lock(_BATCH_CLAIM_LOCK)))
         reclaim_expired(session)
-        lead = _take(session, worker_id, lease_seconds, experiment, run_id)
+        lead = _take(session, worker_id, lease_seconds, experiment, run_id, device_group)
         if lead is None:
             return []
         limit = size if isinstance(size, int) else size(lead.config_json)
@@ -266,7 +327,9 @@ def claim_batch(
                 break
             if not same_batch(lead.config_json, config_json):
                 continue
-            partner = _take(session, worker_id, lease_seconds, experiment, partner_id)
+            partner = _take(
+                session, worker_id, lease_seconds, experiment, partner_id, device_group
+            )
             if partner is not None:
                 batch.append(partner)
         return batch
@@ -278,6 +341,7 @@ def _take(
     lease_seconds: float,
     experiment: ExperimentScope,
     run_id: int | None,
+    device_group: str | None = None,
 ) -> Lease | None:
     """Claim the oldest queued run (of `experiment`, or `run_id`) in `session` and open its
     attempt row."""
@@ -312,6 +376,7 @@ def _take(
             run_id=row.id,
             number=claims.scalar_subquery(),
             worker_id=worker_id,
+            device_group=device_group,
             outcome="running",
             started_at=now,
             env_steps_start=row.env_steps_done,
@@ -374,13 +439,26 @@ def _update_owned(
         raise lost(lease)
 
 
-def _ending(
-    lease: Lease, outcome: str, wall_time_s: float, sharing: int
-) -> Callable[[Session], None]:
-    def close(session: Session) -> None:
-        _close_attempt(session, lease.run_id, outcome, db_epoch(), wall_time_s, sharing)
-
-    return close
+def _end_attempt(
+    session: Session, lease: Lease, outcome: str, wall_time_s: float, **values: object
+) -> None:
+    """In `session`: check the lease (LeaseLost), then update the run with `values` and the
+    attempt's wall and device time (`_device_time`), and close its attempt row."""
+    if wall_time_s < 0:
+        raise ValueError(f"wall time must be >= 0, got {wall_time_s}")
+    assert_owner(session, lease)
+    now = session.scalar(select(db_epoch()))
+    device_time_s = _device_time(session, lease.run_id, now, wall_time_s)
+    session.execute(
+        update(Run)
+        .where(owned(lease))
+        .values(
+            **values,
+            wall_time_s=Run.wall_time_s + wall_time_s,
+            device_time_s=Run.device_time_s + device_time_s,  # NULL (unknown) stays NULL
+        )
+    )
+    _close_attempt(session, lease.run_id, outcome, now, wall_time_s, device_time_s)
 
 
 def heartbeat(db: Database, lease: Lease, lease_seconds: float = DEFAULT_LEASE_SECONDS) -> None:
@@ -411,31 +489,15 @@ def report_progress(
     )
 
 
-def _time_spent(wall_time_s: float, sharing: int) -> dict[str, Any]:
-    """The attempt's additions to the run's wall time and device time (the wall time over
-    the `sharing` runs that had the device: run-batch members x workers on the device).
-    A device time already unknown (NULL) stays unknown."""
-    if sharing < 1:
-        raise ValueError(f"runs sharing the device must be >= 1, got {sharing}")
-    return {
-        "wall_time_s": Run.wall_time_s + wall_time_s,
-        "device_time_s": Run.device_time_s + wall_time_s / sharing,
-    }
-
-
-def complete_run(db: Database, lease: Lease, wall_time_s: float, sharing: int = 1) -> None:
-    """Mark the run done (its results are complete); raises LeaseLost. `sharing`: the runs
-    that shared the device during the attempt (see `_time_spent`)."""
-    _update_owned(
-        db,
-        lease,
-        _ending(lease, "done", wall_time_s, sharing),
-        status="done",
-        finished_at=db_epoch(),
-        lease_expires_at=None,
-        error=None,
-        **_time_spent(wall_time_s, sharing),
-    )
+def complete_run(db: Database, lease: Lease, wall_time_s: float) -> None:
+    """Mark the run done (its results are complete); raises LeaseLost. The attempt's wall
+    time is added to the run's, its share of the device to its device time
+    (`_device_time`)."""
+    with db.session() as session:
+        _end_attempt(
+            session, lease, "done", wall_time_s,
+            status="done", finished_at=db_epoch(), lease_expires_at=None, error=None,
+        )
 
 
 def fail_run(
@@ -445,43 +507,32 @@ def fail_run(
     wall_time_s: float,
     *,
     permanent: bool = False,
-    sharing: int = 1,
 ) -> str:
     """Record a failed attempt: queued again while attempts remain, else failed.
 
     `permanent` fails at once (an error no retry can fix). Returns the new status.
     """
     with db.session() as session:
-        assert_owner(session, lease)
+        assert_owner(session, lease)  # locks the run row before reading it
         max_attempts = session.scalar(select(Run.max_attempts).where(Run.id == lease.run_id))
         status = "failed" if permanent or lease.attempt >= max_attempts else "queued"
-        session.execute(
-            update(Run)
-            .where(owned(lease))
-            .values(
-                status=status,
-                error=f"attempt {lease.attempt}: {db.redact(error)}"[-ERROR_TEXT_LIMIT:],
-                lease_expires_at=None,
-                finished_at=db_epoch() if status == "failed" else None,
-                **_time_spent(wall_time_s, sharing),
-            )
+        _end_attempt(
+            session, lease, "failed" if status == "failed" else "retry", wall_time_s,
+            status=status,
+            error=f"attempt {lease.attempt}: {db.redact(error)}"[-ERROR_TEXT_LIMIT:],
+            lease_expires_at=None,
+            finished_at=db_epoch() if status == "failed" else None,
         )
-        outcome = "failed" if status == "failed" else "retry"
-        _close_attempt(session, lease.run_id, outcome, db_epoch(), wall_time_s, sharing)
     return status
 
 
-def release_run(db: Database, lease: Lease, wall_time_s: float, sharing: int = 1) -> None:
+def release_run(db: Database, lease: Lease, wall_time_s: float) -> None:
     """Give a run back untouched (the worker was asked to stop): the attempt is not counted."""
-    _update_owned(
-        db,
-        lease,
-        _ending(lease, "released", wall_time_s, sharing),
-        status="queued",
-        attempts=Run.attempts - 1,
-        lease_expires_at=None,
-        **_time_spent(wall_time_s, sharing),
-    )
+    with db.session() as session:
+        _end_attempt(
+            session, lease, "released", wall_time_s,
+            status="queued", attempts=Run.attempts - 1, lease_expires_at=None,
+        )
 
 
 def status_counts(db: Database, experiment: ExperimentScope = None) -> dict[str, int]:

@@ -70,6 +70,7 @@ ExecuteBatch = Callable[..., list[BaseException | None]]
 OnOutcome = Callable[[int, BaseException | None], None]
 DEFAULT_CHECKPOINTS = "checkpoints"
 AUTO_BATCH = "auto"
+DEVICE_GROUP_LIMIT = 200  # the length of `attempts.device_group`
 
 
 def load_execute_batch() -> ExecuteBatch:
@@ -209,9 +210,11 @@ class WorkerOptions:
     # runs of its batch key; AUTO_BATCH: as many as the device holds
     # (tasrp.platform.batch_size.auto_batch_size). 1: one run at a time. Not with run_id.
     batch: int | str = 1
-    # Workers sharing this worker's device (set by `tasrp run`): with the batch's size, what
-    # a run's wall time is divided by for its device time (tasrp.platform.queue.complete_run).
-    device_workers: int = 1
+    # The device this worker shares with others (`tasrp run` names one per GPU it pins
+    # workers to): stored on its attempts, whose device time is their wall time shared
+    # among the group's attempts open at each instant (tasrp.platform.queue._device_time).
+    # None: the worker has its device to itself (shared only among its batch's members).
+    device_group: str | None = None
 
 
 @dataclass
@@ -230,6 +233,18 @@ class WorkerSummary:
     @property
     def handled(self) -> int:
         return sum(len(v) for v in (self.done, self.retried, self.failed, self.released, self.lost))
+
+
+def check_device_group(group: str | None) -> None:
+    """ValueError unless `group` is None or a device group's name: 1 to
+    DEVICE_GROUP_LIMIT printable characters, not all blank."""
+    if group is None:
+        return
+    if not group.strip() or len(group) > DEVICE_GROUP_LIMIT or not group.isprintable():
+        raise ValueError(
+            f"a device group is 1 to {DEVICE_GROUP_LIMIT} printable characters, not all "
+            f"blank; got {group[:80]!r}"
+        )
 
 
 def _rebuild_config(db: Database, lease: Lease) -> RunConfig | None:
@@ -256,7 +271,8 @@ def execute_claimed_batch(
     recorded by `_record_outcome` as soon as `execute_batch` reports it through `on_outcome`
     (a partner given back before training, a member evaluated while others still are), else
     when it returns. The wall time of each is the batch's (from the start of this call); its
-    device time that over the members times `options.device_workers`.
+    device time its share of that (tasrp.platform.queue._device_time: among the members
+    and the attempts of `options.device_group`'s other workers open meanwhile).
     """
     started = time.monotonic()
     for lease in leases:
@@ -273,8 +289,7 @@ def execute_claimed_batch(
             if index not in outcomes:
                 error = _as_stop(error, stop_requested)
                 keeper.__exit__()  # the outcome ends the lease: stop renewing it first
-                sharing = len(live) * options.device_workers
-                outcomes[index] = _record_outcome(db, lease, config, error, started, sharing)
+                outcomes[index] = _record_outcome(db, lease, config, error, started)
                 if outcomes[index] != "lost":  # a lost run is its new owner's to show
                     context.log_progress()
 
@@ -352,29 +367,27 @@ def _record_outcome(
     config: RunConfig,
     error: BaseException | None,
     started: float,
-    sharing: int,
 ) -> str:
     """Record how the attempt ended (`error`: None when the job returned): released
     (JobStopped), lost (LeaseLost), retried or failed (any other error, or evaluation rounds
-    missing after a return; the traceback or the rounds stored), else done. `sharing`: the
-    runs that had the device during the attempt (tasrp.platform.queue's device time)."""
+    missing after a return; the traceback or the rounds stored), else done."""
     try:
         if isinstance(error, JobStopped):
-            release_run(db, lease, time.monotonic() - started, sharing)
+            release_run(db, lease, time.monotonic() - started)
             return "released"
         if isinstance(error, LeaseLost):
             return "lost"
         if error is not None:
             message = "".join(traceback.format_exception(error))
-            status = fail_run(db, lease, message, time.monotonic() - started, sharing=sharing)
+            status = fail_run(db, lease, message, time.monotonic() - started)
             return "failed" if status == "failed" else "retried"
         missing = missing_evaluations(db, lease.run_id, config)
         if missing:
             shown = ", ".join(missing[:5]) + (" ..." if len(missing) > 5 else "")
             message = f"the job returned without {len(missing)} evaluation round(s): {shown}"
-            status = fail_run(db, lease, message, time.monotonic() - started, sharing=sharing)
+            status = fail_run(db, lease, message, time.monotonic() - started)
             return "failed" if status == "failed" else "retried"
-        complete_run(db, lease, time.monotonic() - started, sharing)
+        complete_run(db, lease, time.monotonic() - started)
         return "done"
     except LeaseLost:
         return "lost"
@@ -426,8 +439,7 @@ def run_worker(
     leaves) and runs it through `execute_batch` (default `tasrp.training.job.execute_batch`).
     """
     limit = batch_limit(options)
-    if options.device_workers < 1:
-        raise ValueError(f"device_workers must be >= 1, got {options.device_workers}")
+    check_device_group(options.device_group)
     execute_batch = execute_batch or load_execute_batch()
     stop_requested = stop_requested or threading.Event()
     summary = WorkerSummary()
@@ -461,6 +473,7 @@ def run_worker(
                 lease_seconds=options.lease_seconds,
                 experiment=scope,
                 run_id=options.run_id,
+                device_group=options.device_group,
             )
             if not leases:
                 if options.run_id is not None or not (options.wait or _has_pending(db, scope)):
