@@ -148,6 +148,7 @@ def test_export_and_show_the_attempts_of_runs(results_db):
         (1, 1, "w-a", "done")
     ]
     assert (done[0]["wall_time_s"], done[0]["env_steps_start"]) == (12.0, 0)
+    assert (done[0]["device_group"], done[0]["device_time_s"]) == (None, 12.0)  # w-a alone
     every = _invoke("export", "attempts", "--db", str(results_db), "--include-unfinished")
     table = list(csv.DictReader(io.StringIO(every.stdout)))
     assert [(r["run_id"], r["outcome"], r["ended_at"]) for r in table][1][:2] == ("2", "running")

@@ -35,7 +35,7 @@ EVALUATION_COLUMNS = (
     "mean_return", "mean_cost", "extras",
 )
 ATTEMPT_COLUMNS = (
-    "number", "worker_id", "outcome", "started_at", "ended_at", "env_steps_start",
+    "number", "worker_id", "device_group", "outcome", "started_at", "ended_at", "env_steps_start",
     "env_steps_end", "wall_time_s", "device_time_s", "git_commit", "git_dirty",
     "python_version", "device_kind", "device_name",
 )
