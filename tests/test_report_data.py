@@ -29,11 +29,14 @@ from reportdb import (
 from scipy import stats as scipy_stats
 from typer.testing import CliRunner
 
+from tasrp.config import make_run_config
 from tasrp.report import build
 from tasrp.report.cli import report_command
 from tasrp.report.data import (
     EVALUATION_METRICS,
+    RunSelectionError,
     builder_evaluations,
+    check_one_config_per_cell,
     load_report_data,
     pick_trajectories,
 )
@@ -510,3 +513,21 @@ def test_report_help_carries_an_example(cli):
     assert result.exit_code == 0
     assert "Example: tasrp report --table ablation" in result.output
     assert "ablation-tradeoff" in result.output
+
+
+def test_a_field_left_out_at_its_default_is_named_by_its_value_when_cells_differ():
+    dtypes = ("float32", "bfloat16")
+    configs = [make_run_config("tasrp", train={"compute_dtype": d}) for d in dtypes]
+    cell_configs = []
+    for config in configs:
+        data = json.loads(config.canonical_json())
+        del data["seed"]
+        cell_configs.append(json.dumps(data, sort_keys=True))
+    runs = pd.DataFrame({
+        "run_id": [1, 2], "status": "done", "algorithm": "tasrp", "scenario": "mixed",
+        "noise": "clean", "protocol": "test", "experiments": ["grid-f32", "grid-bf16"],
+        "cell_config": cell_configs,
+    })
+    with pytest.raises(RunSelectionError) as refused:
+        check_one_config_per_cell(runs)
+    assert "train.compute_dtype: 'float32', 'bfloat16'" in str(refused.value)

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from tasrp.config import TEST_PROTOCOL, VALIDATION_SCENARIOS
+from tasrp.config import FIELDS_OMITTED_AT_DEFAULT, TEST_PROTOCOL, VALIDATION_SCENARIOS
 from tasrp.env.params import EnvParams
 from tasrp.report import paper_values as pv
 from tasrp.report.figures import LayoutView, TrajectoryView
@@ -378,7 +378,8 @@ def check_one_config_per_cell(runs: pd.DataFrame) -> None:
     for (algorithm, scenario, noise, _), cell in cells:
         if cell["cell_config"].nunique() < 2:
             continue
-        configs = [_flat(json.loads(c)) for c in cell["cell_config"]]
+        omitted = {f"{s}.{n}": value for (s, n), value in FIELDS_OMITTED_AT_DEFAULT.items()}
+        configs = [{**omitted, **_flat(json.loads(c))} for c in cell["cell_config"]]
         keys = sorted(set().union(*configs))
         differ = [k for k in keys if len({repr(c.get(k)) for c in configs}) > 1]
         shown = "; ".join(
