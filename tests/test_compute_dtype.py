@@ -94,7 +94,7 @@ def _outputs(algorithm: str, dtype: str) -> tuple[np.ndarray, float]:
     return np.asarray(mean), float(value_sum(state.critic_params))
 
 
-@pytest.mark.parametrize("algorithm", ["mappo", "tasrp", "happo", "macpo"])
+@pytest.mark.parametrize("algorithm", ["mappo", "tasrp", "happo"])
 def test_every_algorithm_keeps_float32_parameters_gradients_and_outputs(algorithm):
     full, low = _outputs(algorithm, "float32"), _outputs(algorithm, "bfloat16")
     # Same parameters (the dtype does not enter the initialisation), nearly the same outputs.

@@ -1,7 +1,7 @@
-"""Learning at a tiny CPU budget: every algorithm of the main comparison (MAPPO, HAPPO, HATRPO,
-MACPO, TASRP), trained on the pursuit env with obstacles switched off, clearly beats its
-untrained policy by the same fixed margin, MAPPO by a smaller one whose reason is measured
-(docs/training.md gives the sizing)."""
+"""Learning at a tiny CPU budget: MAPPO, HAPPO, HATRPO and TASRP (the main comparison less
+MACPO, whose known failure here is described in docs/training.md), trained on the pursuit env
+with obstacles switched off, each clearly beat their untrained policy by the same fixed
+margin, MAPPO by a smaller one whose reason is measured (docs/training.md gives the sizing)."""
 
 import tasrp  # noqa: F401  (before jax: sets the CPU XLA flag)
 
@@ -77,23 +77,11 @@ def make_evaluation(trainer: Trainer):
     return evaluation_return
 
 
-# Known failure since issue 30's fidelity pass (docs/training.md "The learning test"): it is
-# strict, so the case passing again fails the suite and the mark must be removed.
-FIDELITY_REGRESSIONS = {
-    "macpo": pytest.mark.xfail(
-        raises=AssertionError, strict=True,
-        reason="finite since the env's body-rate bound, but MACPO's cost-recovery steps lower "
-        "its evaluated return (-2.81 to -7.31 in 160 iterations)",
-    ),
-}
-
-
+# MACPO is left out: since issue 30's fidelity pass its cost-recovery steps lower its evaluated
+# return at this budget (docs/training.md "The learning test"), and a case that only confirms
+# that known failure cost CI about 110 s of its 25 minutes.
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "algorithm",
-    [pytest.param(name, marks=FIDELITY_REGRESSIONS.get(name, ()))
-     for name in ("mappo", "happo", "hatrpo", "macpo", "tasrp")],
-)
+@pytest.mark.parametrize("algorithm", ["mappo", "happo", "hatrpo", "tasrp"])
 def test_training_clearly_beats_the_untrained_policy(algorithm):
     trainer = Trainer(learning_config(algorithm))
     state = trainer.init(seed_key(0))
