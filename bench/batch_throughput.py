@@ -45,12 +45,12 @@ def family_members(lead: str, experiments: Path, num_envs: int | None) -> list[R
             if batch_key(cell.config) == key:
                 members.setdefault(cell.config.config_hash(), cell.config)
     configs = sorted(members.values(), key=lambda c: (c.seed, c.algorithm, c.noise))
-    if num_envs is not None:
-        configs = [
-            dataclasses.replace(config, train=dataclasses.replace(config.train, num_envs=num_envs))
-            for config in configs
-        ]
-    return configs
+    return configs if num_envs is None else with_train(configs, num_envs=num_envs)
+
+
+def with_train(configs: list[RunConfig], **fields: Any) -> list[RunConfig]:
+    """`configs` with the train fields `fields` set."""
+    return [dataclasses.replace(c, train=dataclasses.replace(c.train, **fields)) for c in configs]
 
 
 def require_members(lead: str, size: int, configs: list[RunConfig]) -> None:
@@ -75,14 +75,6 @@ def program_bytes(compiled: Any) -> int | None:
     )
 
 
-def with_compute_dtype(configs: list[RunConfig], compute_dtype: str) -> list[RunConfig]:
-    """`configs` with train.compute_dtype set (float32: the grids' own configs)."""
-    return [
-        dataclasses.replace(c, train=dataclasses.replace(c.train, compute_dtype=compute_dtype))
-        for c in configs
-    ]
-
-
 def measure_family(
     lead: str, sizes: list[int], configs: list[RunConfig], chunk: int, repeats: int,
     threads: int, compute_dtypes: list[str],
@@ -93,14 +85,14 @@ def measure_family(
     pieces = Pieces(repeats, threads)
     trainers = {}
     for dtype in compute_dtypes:
-        trainer = trainers[dtype] = Trainer(with_compute_dtype(configs[:1], dtype)[0])
+        trainer = trainers[dtype] = Trainer(with_train(configs[:1], compute_dtype=dtype)[0])
         function = trainer.chunk_function(chunk, batched=True)
         for size in sizes:
             pieces.add(f"{dtype}/{size}", function, (trainer.state_template(size),))
     pieces.compile_all()
 
     for dtype in compute_dtypes:
-        trainer, members = trainers[dtype], with_compute_dtype(configs, dtype)
+        trainer, members = trainers[dtype], with_train(configs, compute_dtype=dtype)
         steps_per_iteration = trainer.steps_per_iteration
         for size in sorted(sizes):
             state = trainer.init_batch(members[:size])
