@@ -218,10 +218,10 @@ def device_share(start: float, end: float, others: list[tuple[float, float | Non
     (started_at <= t < ended_at; one without an end is open until `end`). Where the
     interval is empty, 1 / n(end).
     """
-    clipped = [(max(a, start), end if b is None else min(b, end)) for a, b in others]
-    clipped = [(a, b) for a, b in clipped if a < b]
     if end <= start:
         return 1.0 / (1 + sum(1 for a, b in others if a <= end and (b is None or b > end)))
+    clipped = [(max(a, start), end if b is None else min(b, end)) for a, b in others]
+    clipped = [(a, b) for a, b in clipped if a < b]
     events = sorted([(a, 1) for a, _ in clipped] + [(b, -1) for _, b in clipped])
     total, open_now, at = 0.0, 1, start
     for when, change in events:
