@@ -50,17 +50,23 @@ def test_models_and_migrations_agree(db):
     assert diffs == []
 
 
+def _insert_run(connection, **columns: object) -> None:
+    """One runs row written with SQL, as a database at an older revision holds it: the
+    columns every revision has (a clean seed-0 MAPPO run queued at time 0), then `columns`."""
+    values = {
+        "config_hash": "h", "config_json": "{}", "algorithm": "mappo", "scenario": "mixed",
+        "noise": "clean", "seed": 0, "total_env_steps": 1152, "created_at": 0, **columns,
+    }
+    names = ", ".join(values)
+    marks = ", ".join(f":{name}" for name in values)
+    connection.execute(text(f"INSERT INTO runs ({names}) VALUES ({marks})"), values)
+
+
 def test_database_of_first_revision_keeps_its_rows_through_open(db_target):
     engine = create_database_engine(database_url(db_target))
     upgrade_schema(engine, "0001")
     with engine.begin() as connection:
-        connection.execute(
-            text(
-                "INSERT INTO runs (config_hash, config_json, algorithm, scenario, noise, seed, "
-                "total_env_steps, created_at) VALUES ('h', '{}', 'mappo', 'mixed', 'clean', 4, "
-                "1152, 0)"
-            )
-        )
+        _insert_run(connection, seed=4)
     engine.dispose()
     database = open_database(db_target)
     with database.session(write=False) as session:
@@ -76,14 +82,7 @@ def test_device_time_is_unknown_for_runs_that_already_spent_time(db_target):
     upgrade_schema(engine, "0001")
     with engine.begin() as connection:
         for seed, wall in ((0, 0.0), (1, 793.9)):
-            connection.execute(
-                text(
-                    "INSERT INTO runs (config_hash, config_json, algorithm, scenario, noise, "
-                    "seed, total_env_steps, created_at, wall_time_s) VALUES (:h, '{}', 'mappo', "
-                    "'mixed', 'clean', :seed, 1152, 0, :wall)"
-                ),
-                {"h": f"h{seed}", "seed": seed, "wall": wall},
-            )
+            _insert_run(connection, config_hash=f"h{seed}", seed=seed, wall_time_s=wall)
     upgrade_schema(engine, "head")
     with engine.connect() as connection:
         rows = connection.execute(text("SELECT seed, device_time_s FROM runs ORDER BY seed"))
@@ -99,13 +98,7 @@ def test_runs_from_before_the_attempts_table_keep_their_rows_and_get_no_attempts
     engine = create_database_engine(database_url(db_target))
     upgrade_schema(engine, "0002")
     with engine.begin() as connection:
-        connection.execute(
-            text(
-                "INSERT INTO runs (config_hash, config_json, algorithm, scenario, noise, seed, "
-                "total_env_steps, created_at, wall_time_s, device_name) VALUES ('h', '{}', "
-                "'mappo', 'mixed', 'clean', 0, 1152, 0, 793.9, 'NVIDIA H200 x1')"
-            )
-        )
+        _insert_run(connection, wall_time_s=793.9, device_name="NVIDIA H200 x1")
     upgrade_schema(engine, "head")
     with engine.connect() as connection:
         assert connection.execute(text("SELECT count(*) FROM attempts")).scalar() == 0
@@ -125,13 +118,7 @@ def test_attempts_recorded_before_device_groups_keep_their_device_time(db_target
     engine = create_database_engine(database_url(db_target))
     upgrade_schema(engine, "0003")
     with engine.begin() as connection:
-        connection.execute(
-            text(
-                "INSERT INTO runs (config_hash, config_json, algorithm, scenario, noise, seed, "
-                "total_env_steps, created_at, wall_time_s, device_time_s) VALUES ('h', '{}', "
-                "'macpo', 'mixed', 'clean', 0, 1152, 0, 1250.0, 416.7)"
-            )
-        )
+        _insert_run(connection, algorithm="macpo", wall_time_s=1250.0, device_time_s=416.7)
         connection.execute(
             text(
                 "INSERT INTO attempts (run_id, number, worker_id, outcome, started_at, ended_at, "
