@@ -1,8 +1,9 @@
 """Whether bfloat16 hidden layers learn what float32 ones do (issue 31, "A faster update").
 
-Reads two grids of one database that differ only in `train.compute_dtype`
+Reads the grids of one database that differ only in `train.compute_dtype`
 (experiments/calibration/precision-float32.yaml and precision-bfloat16.yaml: MAPPO and TASRP,
-seeds 0-2, 12 % of the budget, validation protocol) and writes:
+seeds 0-2; precision-2-float32.yaml and precision-2-bfloat16.yaml: TASRP, seeds 3-5; all at
+12 % of the budget, validation protocol) and writes:
 
 * a Markdown table: per algorithm, validation scenario and metric, each dtype's seed values,
   their mean, and the verdict of the rule below;
@@ -10,7 +11,7 @@ seeds 0-2, 12 % of the budget, validation protocol) and writes:
 
 The rule ("within the seed-to-seed spread"): for each algorithm, scenario and metric the
 bfloat16 seeds' mean must lie within the float32 seeds' mean +- 2 standard errors of the
-difference of two 3-seed means (Welch, from both groups' seed standard deviations), that is
+difference of the two seed means (Welch, from both groups' seed standard deviations), that is
 |t| <= 2. A metric whose difference is larger is reported as such; nothing here is tuned.
 
     JAX_PLATFORMS=cpu python scripts/precision_compare.py --db registry/calibration.db \
@@ -32,7 +33,10 @@ import pandas as pd  # noqa: E402
 
 from tasrp.report.data import load_report_data  # noqa: E402
 
-GRIDS = {"float32": "calibration-precision-float32", "bfloat16": "calibration-precision-bfloat16"}
+GRIDS = {
+    dtype: (f"calibration-precision-{dtype}", f"calibration-precision-2-{dtype}")
+    for dtype in ("float32", "bfloat16")
+}
 METRICS = {
     "success_rate": "success",
     "obstacle_crash_rate": "obstacle",
@@ -126,7 +130,7 @@ def plot_curves(curves: dict[str, pd.DataFrame], path: Path) -> None:
             ax.tick_params(labelsize=7)
             if i == 0 and j == 0 and ax.get_legend_handles_labels()[0]:
                 ax.legend(fontsize=8)
-    fig.suptitle("float32 against bfloat16 hidden layers: 3 seeds each, 5e7 transitions")
+    fig.suptitle("float32 against bfloat16 hidden layers: every seed a line, 5e7 transitions")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -141,8 +145,8 @@ def main() -> None:
     args = parser.parse_args()
     data = load_report_data(args.db)
     values, curves = {}, {}
-    for dtype, grid in GRIDS.items():
-        part = data.for_experiments([grid])
+    for dtype, grids in GRIDS.items():
+        part = data.for_experiments(list(grids))
         values[dtype] = seed_values(part.evaluations)
         curves[dtype] = part.curves
     args.out_table.parent.mkdir(parents=True, exist_ok=True)
