@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -155,6 +156,7 @@ def main() -> None:
         "chunk": args.chunk,
         "repeats": args.repeats,
         "matmul_precision": str(jax.config.jax_default_matmul_precision or "default (float32)"),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "rows": [],
     }
     for lead, sizes in args.family:
