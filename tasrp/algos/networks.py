@@ -51,6 +51,23 @@ def dense(features: int, gain: float, name: str | None = None, dtype: Any = None
     )
 
 
+class DenseParams(nn.Module):
+    """The kernel `[in, features]` and bias `[features]` of `dense(features, gain)`, under
+    nn.Dense's parameter names and with its initialisers (the same values for the same key),
+    returned instead of applied: heads that read the same features concatenate them into
+    one matmul."""
+
+    features: int
+    gain: float
+
+    @nn.compact
+    def __call__(self, in_features: int) -> tuple[Array, Array]:
+        kernel = self.param(
+            "kernel", nn.initializers.orthogonal(self.gain), (in_features, self.features)
+        )
+        return kernel, self.param("bias", nn.initializers.zeros, (self.features,))
+
+
 class MLP(nn.Module):
     """Hidden layers with ELU activations: `[..., in] -> [..., hidden_sizes[-1]]` float32.
 

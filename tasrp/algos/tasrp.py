@@ -33,7 +33,14 @@ from tasrp.algos.base import Algorithm, Batch, LearnerState, PolicyFn, PolicyOut
 from tasrp.algos.critics import Critics, make_optimizer
 from tasrp.algos.lagrange import finished_episode_cost, lagrange_update
 from tasrp.algos.losses import entropy_bonus
-from tasrp.algos.networks import MLP, POLICY_GAIN, LogStd, actor_input, actor_input_size, dense
+from tasrp.algos.networks import (
+    MLP,
+    POLICY_GAIN,
+    DenseParams,
+    LogStd,
+    actor_input,
+    actor_input_size,
+)
 from tasrp.algos.ppo import ppo_update, surrogate_terms
 from tasrp.config import RunConfig, TasrpConfig, TrainConfig
 from tasrp.env import geometry
@@ -59,10 +66,18 @@ class TasrpHeads(NamedTuple):
     log_std: Array
 
 
+HEADS = (("tracking", ACTION_SIZE), ("safety", RESIDUAL_SIZE), ("gate", 1))
+
+
 class TasrpActor(nn.Module):
     """Shared encoder phi with tracking, safety-residual and gate heads (section 4.2); every
     variant has all of them (use_residual selects whether the mean uses them). The encoder
-    is computed in compute_dtype, the heads in float32 (`networks.MLP`)."""
+    is computed in compute_dtype, the heads in float32 (`networks.MLP`).
+
+    The three heads are three dense layers (their own parameters, `networks.DenseParams`)
+    applied as one `[hidden, 4 + 2 + 1]` matmul: one pass over the encoder's
+    features forward and backward instead of three.
+    """
 
     hidden_sizes: Sequence[int]
     init_log_std: float
@@ -74,14 +89,19 @@ class TasrpActor(nn.Module):
     @nn.compact
     def __call__(self, obs: Array) -> TasrpHeads:
         features = MLP(self.hidden_sizes, self.compute_dtype, name="encoder")(obs)
-        tracking = dense(ACTION_SIZE, POLICY_GAIN, name="tracking")(features)
+        width = features.shape[-1]
+        heads = [DenseParams(size, POLICY_GAIN, name=name)(width) for name, size in HEADS]
+        kernel = jnp.concatenate([kernel for kernel, _ in heads], axis=1)
+        bias = jnp.concatenate([bias for _, bias in heads])
+        outputs = features @ kernel + bias
+        tracking, safety, gate_logit = jnp.split(
+            outputs, [ACTION_SIZE, ACTION_SIZE + RESIDUAL_SIZE], axis=-1
+        )
         log_std = LogStd(
             ACTION_SIZE, self.init_log_std, self.min_log_std, self.max_log_std, name="log_std"
         )()
-        safety = dense(RESIDUAL_SIZE, POLICY_GAIN, name="safety")(features)
-        gate_logit = dense(1, POLICY_GAIN, name="gate")(features)[..., 0]
         residual = jnp.tanh(safety) * self.residual_max
-        return TasrpHeads(tracking, residual, nn.sigmoid(gate_logit), log_std)
+        return TasrpHeads(tracking, residual, nn.sigmoid(gate_logit[..., 0]), log_std)
 
 
 def fused_mean(
