@@ -7,6 +7,7 @@ import math
 import tasrp  # noqa: F401  (before jax: sets the CPU XLA flag)
 
 # isort: split
+import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -16,7 +17,7 @@ from planted_episodes import planted_episodes
 from tasrp.algos import build_algorithm, observation_geometry
 from tasrp.algos.base import Batch
 from tasrp.algos.distributions import log_prob, sample
-from tasrp.algos.networks import actor_input
+from tasrp.algos.networks import MLP, POLICY_GAIN, actor_input, dense
 from tasrp.algos.tasrp import (
     TasrpActor,
     fused_mean,
@@ -368,6 +369,36 @@ def test_every_ablation_is_the_full_program_with_its_own_metric_names():
     }
     for name in ABLATIONS:
         np.testing.assert_array_equal(bonuses[name], bonuses["tasrp"])
+
+
+class ThreeDenseHeads(nn.Module):
+    """The reference: section 4.2's heads as three separate dense layers on the encoder."""
+
+    @nn.compact
+    def __call__(self, obs):
+        features = MLP((16, 16), name="encoder")(obs)
+        return (
+            dense(4, POLICY_GAIN, name="tracking")(features),
+            dense(2, POLICY_GAIN, name="safety")(features),
+            dense(1, POLICY_GAIN, name="gate")(features)[..., 0],
+        )
+
+
+def test_the_one_head_matmul_is_the_three_dense_heads():
+    actor = TasrpActor((16, 16), -0.7, DELTA_MAX, -20.0, -0.1)
+    obs = with_id(scenes_batch())
+    params = actor.init(jax.random.PRNGKey(11), obs)
+    reference = ThreeDenseHeads().init(jax.random.PRNGKey(11), obs)["params"]
+    own = {name: params["params"][name] for name in reference}
+    jax.tree_util.tree_map(np.testing.assert_array_equal, own, reference)  # same init
+    params = loud_params(build_algorithm(small_config("tasrp")))
+    tracking, safety, gate = ThreeDenseHeads().apply(
+        {"params": {name: params["params"][name] for name in reference}}, obs
+    )
+    heads = actor.apply(params, obs)
+    np.testing.assert_allclose(heads.tracking, tracking, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(heads.residual, np.tanh(safety) * DELTA_MAX, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(heads.gate, jax.nn.sigmoid(gate), rtol=1e-6, atol=1e-6)
 
 
 def test_no_teacher_removes_exactly_the_auxiliary_loss():
