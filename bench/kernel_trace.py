@@ -13,8 +13,9 @@ chunk is summed up:
 * kernels per iteration and their mean length;
 * per stage (rollout, build_batch, update, other): kernels, busy ms and span ms per
   iteration (span: first to last kernel of each stretch of the stage, gaps included);
-* inside the update: ms per iteration by kind of kernel (gemm, copy, gather/scatter,
-  reduce, other fusion) and the instructions and module scopes that take the most;
+* inside the rollout and the update: ms per iteration by kind of kernel (gemm, copy,
+  gather/scatter, reduce, other fusion) and the instructions and module scopes that take
+  the most (rollout_* and update_* keys);
 * the names that joined no instruction (unmatched_top), which say why a stage is missing;
 * state_sha256, the digest of the learner state after the three calls, and repeat_identical,
   whether the same three calls from a fresh init give it again: two processes under different
@@ -53,6 +54,7 @@ from tasrp.training import train as train_module
 from tasrp.training.train import Trainer
 
 STAGES = ("rollout", "build_batch", "update")
+DETAILED_STAGES = ("rollout", "update")  # stages whose instructions and scopes a row lists
 TOP = 25
 _INSTRUCTION = re.compile(r"^\s*(?:ROOT\s+)?%?([\w.\-]+)\s*=\s*(.*)$")
 _OP_NAME = re.compile(r'op_name="([^"]*)"')
@@ -210,6 +212,35 @@ def _time_and_calls(
     return time_ns, calls
 
 
+def stage_detail(
+    kernels: list[Kernel], instruction_of: Callable[[Kernel], Instruction], iterations: int
+) -> dict[str, Any]:
+    """One stage's kernels per iteration: ms by kind of kernel, the TOP instructions and
+    the TOP module scopes that take the most."""
+    per_iteration = 1e-6 / iterations
+    kinds: collections.Counter[str] = collections.Counter()
+    by_scope: collections.Counter[str] = collections.Counter()
+    for kernel in kernels:
+        instruction = instruction_of(kernel)
+        kinds[instruction.kind] += kernel.duration_ns
+        by_scope[instruction.scope] += kernel.duration_ns
+    by_op, counts = _time_and_calls(kernels)
+    return {
+        "kinds_ms": {kind: ns * per_iteration for kind, ns in kinds.most_common()},
+        "top_ops": [
+            {
+                "hlo_op": op,
+                "ms": ns * per_iteration,
+                "calls": counts[op] / iterations,
+                "kind": instruction_of(Kernel(op, 0.0, 0.0)).kind,
+                "scope": instruction_of(Kernel(op, 0.0, 0.0)).scope,
+            }
+            for op, ns in by_op.most_common(TOP)
+        ],
+        "top_scopes_ms": {scope: ns * per_iteration for scope, ns in by_scope.most_common(TOP)},
+    }
+
+
 def summarise(
     kernels: list[Kernel], hlo: dict[str, Instruction], iterations: int, wall_s: float
 ) -> dict[str, Any]:
@@ -225,14 +256,6 @@ def summarise(
     for kernel in kernels:
         by_stage[instruction_of(kernel).stage].append(kernel)
     spans = stage_spans_ns(kernels, lambda kernel: instruction_of(kernel).stage)
-    update = by_stage.get("update", [])
-    kinds: collections.Counter[str] = collections.Counter()
-    by_scope: collections.Counter[str] = collections.Counter()
-    for kernel in update:
-        instruction = instruction_of(kernel)
-        kinds[instruction.kind] += kernel.duration_ns
-        by_scope[instruction.scope] += kernel.duration_ns
-    by_op, counts = _time_and_calls(update)
     unmatched_ns, unmatched_calls = _time_and_calls([k for k in kernels if k.hlo_op not in hlo])
     return {
         "wall_ms": 1e3 * wall_s / iterations,
@@ -249,18 +272,13 @@ def summarise(
             }
             for stage, members in sorted(by_stage.items())
         },
-        "update_kinds_ms": {kind: ns * per_iteration for kind, ns in kinds.most_common()},
-        "update_top_ops": [
-            {
-                "hlo_op": op,
-                "ms": ns * per_iteration,
-                "calls": counts[op] / iterations,
-                "kind": hlo.get(op, unknown).kind,
-                "scope": hlo.get(op, unknown).scope,
-            }
-            for op, ns in by_op.most_common(TOP)
-        ],
-        "update_top_scopes_ms": {src: ns * per_iteration for src, ns in by_scope.most_common(TOP)},
+        **{
+            f"{stage}_{key}": value
+            for stage in DETAILED_STAGES
+            for key, value in stage_detail(
+                by_stage.get(stage, []), instruction_of, iterations
+            ).items()
+        },
         "unmatched_top": [
             {"name": name, "ms": ns * per_iteration, "calls": unmatched_calls[name] / iterations}
             for name, ns in unmatched_ns.most_common(TOP)

@@ -84,6 +84,10 @@ def test_a_summary_is_per_iteration_and_attributes_the_update():
     assert row["update_kinds_ms"] == pytest.approx({"gemm": 4.0, "gather/scatter": 1.0})
     top = row["update_top_ops"][0]
     assert (top["hlo_op"], top["ms"], top["calls"]) == ("custom-call.7", pytest.approx(4.0), 2)
+    (rollout_op,) = row["rollout_top_ops"]
+    assert (rollout_op["hlo_op"], rollout_op["ms"]) == ("input_reduce_fusion", pytest.approx(1.0))
+    assert rollout_op["calls"] == 1
+    assert sum(row["rollout_kinds_ms"].values()) == pytest.approx(1.0)
     assert row["unmatched_top"] == []
 
 
