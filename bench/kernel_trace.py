@@ -70,6 +70,9 @@ class Instruction(NamedTuple):
     scope: str
 
 
+UNKNOWN = Instruction("other", "other", "", "?")  # a kernel that joins no instruction
+
+
 class Kernel(NamedTuple):
     """One device activity of the trace: its hlo_op, start and length (ns)."""
 
@@ -213,7 +216,7 @@ def _time_and_calls(
 
 
 def stage_detail(
-    kernels: list[Kernel], instruction_of: Callable[[Kernel], Instruction], iterations: int
+    kernels: list[Kernel], hlo: dict[str, Instruction], iterations: int
 ) -> dict[str, Any]:
     """One stage's kernels per iteration: ms by kind of kernel, the TOP instructions and
     the TOP module scopes that take the most."""
@@ -221,7 +224,7 @@ def stage_detail(
     kinds: collections.Counter[str] = collections.Counter()
     by_scope: collections.Counter[str] = collections.Counter()
     for kernel in kernels:
-        instruction = instruction_of(kernel)
+        instruction = hlo.get(kernel.hlo_op, UNKNOWN)
         kinds[instruction.kind] += kernel.duration_ns
         by_scope[instruction.scope] += kernel.duration_ns
     by_op, counts = _time_and_calls(kernels)
@@ -232,8 +235,8 @@ def stage_detail(
                 "hlo_op": op,
                 "ms": ns * per_iteration,
                 "calls": counts[op] / iterations,
-                "kind": instruction_of(Kernel(op, 0.0, 0.0)).kind,
-                "scope": instruction_of(Kernel(op, 0.0, 0.0)).scope,
+                "kind": hlo.get(op, UNKNOWN).kind,
+                "scope": hlo.get(op, UNKNOWN).scope,
             }
             for op, ns in by_op.most_common(TOP)
         ],
@@ -245,10 +248,8 @@ def summarise(
     kernels: list[Kernel], hlo: dict[str, Instruction], iterations: int, wall_s: float
 ) -> dict[str, Any]:
     """The row of one traced chunk of `iterations` iterations (times per iteration in ms)."""
-    unknown = Instruction("other", "other", "", "?")
-
     def instruction_of(kernel: Kernel) -> Instruction:
-        return hlo.get(kernel.hlo_op, unknown)
+        return hlo.get(kernel.hlo_op, UNKNOWN)
 
     per_iteration = 1e-6 / iterations
     busy = busy_ns(kernels)
@@ -275,9 +276,7 @@ def summarise(
         **{
             f"{stage}_{key}": value
             for stage in DETAILED_STAGES
-            for key, value in stage_detail(
-                by_stage.get(stage, []), instruction_of, iterations
-            ).items()
+            for key, value in stage_detail(by_stage.get(stage, []), hlo, iterations).items()
         },
         "unmatched_top": [
             {"name": name, "ms": ns * per_iteration, "calls": unmatched_calls[name] / iterations}
