@@ -12,6 +12,7 @@ import jax
 import numpy as np
 import pytest
 from evaluation_rows import assert_rows_close
+from tinytrain import BATCH, SHARED_PROGRAMS, assert_close_trees, tiny_config, tiny_trainer
 
 from tasrp.algos.tasrp import tasrp_metric_names
 from tasrp.config import (
@@ -20,7 +21,6 @@ from tasrp.config import (
     TasrpConfig,
     batch_config,
     batch_key,
-    make_run_config,
 )
 from tasrp.training.evaluate import evaluate_policies
 from tasrp.training.train import (
@@ -30,29 +30,10 @@ from tasrp.training.train import (
     traced_settings,
 )
 
-ENVS, HORIZON = 4, 4
-STEPS_PER_ITERATION = ENVS * HORIZON
-ITERATIONS = 2
+ITERATIONS = 2  # a chunk, as tests/test_train_loop.py's (one compiled program)
 TASRP_FAMILY = tuple(ABLATION_FLAGS)
-
-
-def tiny_config(algorithm="tasrp", noise="clean", seed=0, num_envs=ENVS):
-    return make_run_config(
-        algorithm,
-        scenario="random",
-        noise=noise,
-        seed=seed,
-        env={"episode_actions": 6},
-        train={
-            "num_envs": num_envs,
-            "rollout_length": HORIZON,
-            "num_minibatches": 2,
-            "update_epochs": 2,
-            "total_env_steps": 10 * num_envs * HORIZON,
-            "hidden_sizes": [16, 16],
-            "curve_every_env_steps": 2 * num_envs * HORIZON,
-        },
-    )
+# The toy config and its one Trainer, shared with tests/test_train_loop.py: tests/tinytrain.py.
+pytestmark = SHARED_PROGRAMS
 
 
 def test_the_tasrp_family_noise_and_seeds_share_one_batch_key():
@@ -85,28 +66,6 @@ def test_traced_settings_hold_the_noise_stds_and_the_switches():
     assert [float(v) for v in switches] == [0.0, 1.0, 0.0, 1.0]
 
 
-def assert_close_trees(got, want, what: str) -> None:
-    """Equal to float tolerance: batched matmuls may sum in another order. The learner,
-    normalisers, keys and settings to the seed test's 2e-5 (atol 1e-5 for parameters near 0
-    after Adam steps of 2e-4); the env state to 1e-3, since the quadrotor dynamics amplify the
-    actions' float differences (body rates up to about 17 rad/s after two iterations), with
-    an absolute tolerance of 1e-5 of the leaf's largest value (at least 1e-4): an element
-    near 0 that sums terms of that size (accelerations up to about 200) carries their
-    rounding."""
-    paths = jax.tree_util.tree_flatten_with_path(got)[0]
-    for (path, x), y in zip(paths, jax.tree_util.tree_leaves(want), strict=True):
-        physics = path[0].name == "env_state"
-        y = np.asarray(y)
-        scale = float(np.abs(y).max()) if y.size and y.dtype.kind == "f" else 0.0
-        np.testing.assert_allclose(
-            np.asarray(x),
-            y,
-            rtol=1e-3 if physics else 2e-5,
-            atol=max(1e-4, 1e-5 * scale) if physics else 1e-5,
-            err_msg=f"{what}{jax.tree_util.keystr(path)}",
-        )
-
-
 def same_tree(a, b) -> bool:
     la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
     return len(la) == len(lb) and all(
@@ -116,7 +75,7 @@ def same_tree(a, b) -> bool:
 
 @pytest.fixture(scope="module")
 def trainer():
-    return Trainer(tiny_config())
+    return tiny_trainer()
 
 
 MEMBERS = (
@@ -125,6 +84,7 @@ MEMBERS = (
     tiny_config("tasrp-no-residual", seed=2),  # ablation members
     tiny_config("tasrp-no-cost", seed=3),
 )
+assert len(MEMBERS) == BATCH  # tests/test_train_loop.py's seed batches: one program
 
 
 @pytest.fixture(scope="module")
@@ -153,7 +113,7 @@ def test_a_batch_member_trains_as_the_same_run_alone(trainer, batch_run):
         )
     # The noise member starts from the seed member's layouts (same key) with noisy
     # observations of them.
-    seed, noisy = Trainer.member_states(trainer.init_batch(list(MEMBERS[:2])))
+    seed, noisy, *_ = Trainer.member_states(trainer.init_batch(list(MEMBERS)))
     np.testing.assert_array_equal(seed.env_state.info["uav_pos"], noisy.env_state.info["uav_pos"])
     assert not np.array_equal(seed.env_state.obs, noisy.env_state.obs)
 

@@ -12,9 +12,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from tinytrain import (
+    BATCH,
+    SHARED_PROGRAMS,
+    STEPS_PER_ITERATION,
+    assert_close_trees,
+    tiny_config,
+    tiny_trainer,
+)
 
 from tasrp.algos.running_stats import normalize
-from tasrp.config import make_run_config
 from tasrp.env.pursuit import CARRIED_PHYSICS
 from tasrp.training.checkpoint import CheckpointError, state_to_bytes
 from tasrp.training.train import (
@@ -30,31 +37,13 @@ from tasrp.training.train import (
     seed_key,
 )
 
-ENVS, HORIZON = 4, 4
-STEPS_PER_ITERATION = ENVS * HORIZON
-CADENCE = int(2.5 * STEPS_PER_ITERATION)  # points after iterations 2, 4, 7, 9 (0-based)
-
-
-def tiny_config(algorithm="tasrp", iterations=4):
-    return make_run_config(
-        algorithm,
-        scenario="random",
-        env={"episode_actions": 6},
-        train={
-            "num_envs": ENVS,
-            "rollout_length": HORIZON,
-            "num_minibatches": 2,
-            "update_epochs": 2,
-            "total_env_steps": iterations * STEPS_PER_ITERATION,
-            "hidden_sizes": [16, 16],
-            "curve_every_env_steps": CADENCE,
-        },
-    )
+# The toy config and its one Trainer, shared with tests/test_run_batch.py: tests/tinytrain.py.
+pytestmark = SHARED_PROGRAMS
 
 
 @pytest.fixture(scope="module")
 def trainer():
-    return Trainer(tiny_config())
+    return tiny_trainer()
 
 
 def leaves_equal(a, b) -> bool:
@@ -167,15 +156,12 @@ def test_the_next_step_recomputes_all_physics_a_checkpoint_drops(trainer):
 
 
 def test_vmapped_seeds_equal_the_seeds_run_one_by_one(trainer):
-    keys = jnp.stack([seed_key(11), seed_key(12)])
-    batch, metrics = trainer.run_chunk_batch(trainer.init_batch([trainer.config] * 2, keys), 2)
-    assert metrics["learner"]["actor_loss"].shape == (2, 2)
+    keys = jnp.stack([seed_key(11 + i) for i in range(BATCH)])
+    batch, metrics = trainer.run_chunk_batch(trainer.init_batch([trainer.config] * BATCH, keys), 2)
+    assert metrics["learner"]["actor_loss"].shape == (BATCH, 2)
     for index, state in enumerate(Trainer.member_states(batch)):
         single, single_metrics = trainer.run_chunk(trainer.init(keys[index]), 2)
-        for got, want in zip(
-            jax.tree_util.tree_leaves(state), jax.tree_util.tree_leaves(single), strict=True
-        ):
-            np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=2e-5, atol=2e-6)
+        assert_close_trees(state, single, f"seed {index}")
         np.testing.assert_allclose(
             trainer.member_metrics(metrics, index, trainer.config)["learner"]["value_loss"],
             single_metrics["learner"]["value_loss"],
@@ -204,11 +190,12 @@ def test_nan_stops_training_naming_the_iteration_and_quantity(trainer):
     assert error.iteration == 2 and error.env_step == 3 * STEPS_PER_ITERATION
     assert "actor_params" in error.quantities and "actor_loss" in error.quantities
     assert "iteration 2" in str(error) and "actor_params" in str(error)
-    keys = jnp.stack([seed_key(6), seed_key(7)])
-    batch, _ = trainer.run_chunk_batch(trainer.init_batch([trainer.config] * 2, keys), 2)
+    keys = jnp.stack([seed_key(6 + i) for i in range(BATCH)])
+    batch, _ = trainer.run_chunk_batch(trainer.init_batch([trainer.config] * BATCH, keys), 2)
     states = Trainer.member_states(batch)
+    states[1] = poison(states[1])
     with pytest.raises(TrainingDivergedError) as raised:
-        trainer.run_chunk_batch(Trainer.stack_members([states[0], poison(states[1])]), 2)
+        trainer.run_chunk_batch(Trainer.stack_members(states), 2)
     assert raised.value.seed_index == 1 and raised.value.iteration == 2
 
 
@@ -219,17 +206,14 @@ def test_curve_points_at_fixed_env_step_cadence_across_chunks(trainer):
         state, metrics = trainer.run_chunk(state, 2)
         chunks.append(metrics)
     emitted = np.concatenate([m["curve_emit"] for m in chunks])
-    np.testing.assert_array_equal(np.flatnonzero(emitted), [2, 4, 7, 9])
+    # Every 1.5 iterations (tests/tinytrain.py): windows of 2 and 1 iterations in turn, the
+    # steps left over after a point carried into the next window, across chunk boundaries.
+    np.testing.assert_array_equal(np.flatnonzero(emitted), [1, 2, 4, 5, 7, 8])
     rows = [row for m in chunks for row in trainer.curve_rows(m)]
     steps = sorted({step for step, _, _ in rows})
-    assert steps == [
-        3 * STEPS_PER_ITERATION,
-        5 * STEPS_PER_ITERATION,
-        8 * STEPS_PER_ITERATION,
-        10 * STEPS_PER_ITERATION,
-    ]
-    # Window contents: iterations 0-2, 3-4, 5-7, 8-9.
-    windows = [(0, 3), (3, 5), (5, 8), (8, 10)]
+    assert steps == [n * STEPS_PER_ITERATION for n in (2, 3, 5, 6, 8, 9)]
+    # Window contents: iterations 0-1, 2, 3-4, 5, 6-7, 8.
+    windows = [(0, 2), (2, 3), (3, 5), (5, 6), (6, 8), (8, 9)]
     episodes = np.concatenate([m["episodes"]["episodes"] for m in chunks])
     successes = np.concatenate([m["episodes"]["success"] for m in chunks])
     losses = np.concatenate([m["learner"]["value_loss"] for m in chunks])
@@ -272,9 +256,10 @@ def test_policy_apply_is_the_deterministic_fused_mean(trainer, tmp_path):
     obs = state.env_state.obs[0]
     action = trainer.policy_apply(params, obs)
     assert action.shape == (2, 4)
-    expected = trainer.algorithm.policy(
-        params.actor_params, normalize(state.normalizers.obs, obs), obs
-    ).mean
+    # The algorithm's own policy, jitted as one program (eagerly, each of its ops compiles).
+    expected = jax.jit(
+        lambda actor, stats, obs: trainer.algorithm.policy(actor, normalize(stats, obs), obs).mean
+    )(params.actor_params, state.normalizers.obs, obs)
     np.testing.assert_allclose(np.asarray(action), np.asarray(expected), rtol=1e-6)
     path = save_checkpoint(tmp_path / "policy.ckpt", checkpoint_parts(state)[0])
     loaded = load_checkpoint(path, trainer.checkpoint_templates()[0])
