@@ -164,15 +164,17 @@ def test_a_progress_line_names_phase_share_rate_and_eta():
 
 @pytest.fixture(scope="module")
 def one_run_grid(tmp_path_factory):
-    """The smoke grid with MAPPO only and 3 evaluation rounds, and a compilation cache both
-    modes share: the suite's own when `make test` sets one (the smoke run already compiled
-    this cell's training programs), else a fresh one (the second run loads the first one's
-    programs). Its evaluation programs (3 rounds of 8 instances) are not the smoke run's:
-    the first run compiles them, so its evaluation lasts past a poll of the display."""
+    """The smoke grid with MAPPO only and 1 evaluation round of 4 instances, and a
+    compilation cache both modes share: the suite's own when `make test` sets one (the smoke
+    run already compiled this cell's training programs), else a fresh one (the second run
+    loads the first one's programs). Its evaluation programs are not the smoke run's (2
+    rounds of 8): the first run compiles them, so its evaluation lasts past a poll of the
+    display. They are those of tests/test_reevaluate.py's re-evaluation of the smoke grid's
+    MAPPO run at 1 round of 4 instances, which runs later on the same worker and loads them."""
     folder = tmp_path_factory.mktemp("progress")
     text = SMOKE_GRID.read_text().replace("algorithm: [mappo, tasrp]", "algorithm: [mappo]")
-    text = text.replace("rounds: 2", "rounds: 3")
-    assert "algorithm: [mappo]" in text and "rounds: 3" in text
+    text = text.replace("rounds: 2", "rounds: 1").replace("instances: 8", "instances: 4")
+    assert "algorithm: [mappo]" in text and "rounds: 1" in text and "instances: 4" in text
     grid = folder / "one.yaml"
     grid.write_text(text.replace("name: smoke", "name: progress"))
     return grid, os.environ.get("JAX_COMPILATION_CACHE_DIR") or str(folder / "jax-cache")

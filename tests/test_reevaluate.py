@@ -105,6 +105,8 @@ def test_a_committed_gpu_trained_policy_re_evaluated_on_the_cpu_gives_its_record
 @pytest.mark.slow
 @needs_console_script
 def test_other_instances_are_re_evaluated_and_said_not_comparable(smoke_db, tmp_path):
+    # 1 round of 4: tests/test_progress_display.py's protocol, whose programs are in the
+    # suite's compile cache by now (the same worker, the smoke grid's MAPPO cell).
     before = smoke_db.read_bytes()
     run_hash = json.loads(
         run_tasrp("runs", "show", "1", "--db", str(smoke_db), "--json", cwd=tmp_path).stdout
