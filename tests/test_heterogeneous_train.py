@@ -16,9 +16,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from tinytrain import BATCH, SHARED_PROGRAMS, tiny_config
 
 from tasrp.algos import build_algorithm
-from tasrp.config import make_run_config
 from tasrp.training.train import (
     CheckpointError,
     Trainer,
@@ -29,24 +29,10 @@ from tasrp.training.train import (
 )
 
 ALGORITHMS = ["happo", "hatrpo", "macpo"]
-ENVS, HORIZON = 4, 4
-
-
-def tiny_config(algorithm):
-    return make_run_config(
-        algorithm,
-        scenario="random",
-        env={"episode_actions": 6},
-        train={
-            "num_envs": ENVS,
-            "rollout_length": HORIZON,
-            "num_minibatches": 2,
-            "update_epochs": 2,
-            "total_env_steps": 4 * ENVS * HORIZON,
-            "hidden_sizes": [16, 16],
-            "curve_every_env_steps": 2 * ENVS * HORIZON,
-        },
-    )
+# tests/tinytrain.py's toy config and its batch of 4: the env reset of MACPO's seed batch is
+# the batch reset that tests/test_run_batch.py and tests/test_train_loop.py compile (it
+# depends on the env and the batch alone), and the modules share one xdist worker.
+pytestmark = SHARED_PROGRAMS
 
 
 def leaves_equal(a, b):
@@ -85,8 +71,8 @@ def test_learner_state_round_trips_through_a_checkpoint(algorithm, tmp_path):
 
 def test_macpo_seed_batch_trains_resumes_exactly_and_stops_on_nan(tmp_path):
     trainer = Trainer(tiny_config("macpo"))
-    keys = jnp.stack([seed_key(1), seed_key(2)])
-    start = trainer.init_batch([trainer.config] * 2, keys)
+    keys = jnp.stack([seed_key(1 + i) for i in range(BATCH)])
+    start = trainer.init_batch([trainer.config] * BATCH, keys)
     first, metrics = trainer.run_chunk_batch(start, 1)
     assert set(metrics["learner"]) == set(trainer.algorithm.metric_names)
     seeds = Trainer.member_states(first)
@@ -94,13 +80,14 @@ def test_macpo_seed_batch_trains_resumes_exactly_and_stops_on_nan(tmp_path):
     assert not leaves_equal(first.learner.actor_params, start.learner.actor_params)
 
     path = save_checkpoint(tmp_path / "seeds.ckpt", first)
-    resumed = load_checkpoint(path, trainer.state_template(batch_size=2))
+    resumed = load_checkpoint(path, trainer.state_template(batch_size=BATCH))
     uninterrupted, metrics_a = trainer.run_chunk_batch(first, 1)
     again, metrics_b = trainer.run_chunk_batch(resumed, 1)
     assert leaves_equal(again, uninterrupted) and leaves_equal(metrics_a, metrics_b)
-    np.testing.assert_array_equal(metrics_b["iteration"], [[1], [1]])
+    np.testing.assert_array_equal(metrics_b["iteration"], [[1]] * BATCH)
 
+    seeds[1] = poison(seeds[1])
     with pytest.raises(TrainingDivergedError) as raised:
-        trainer.run_chunk_batch(Trainer.stack_members([seeds[0], poison(seeds[1])]), 1)
+        trainer.run_chunk_batch(Trainer.stack_members(seeds), 1)
     assert raised.value.seed_index == 1 and raised.value.iteration == 1
     assert "actor_params" in raised.value.quantities
