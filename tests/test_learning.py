@@ -18,10 +18,11 @@ EPISODE = 200  # actions per episode, in training and evaluation
 # Return an evaluation must gain over the untrained policy's, in the env's reward units
 # (a crash costs 5, closing 1 m on the target earns 5): fixed, not tuned per run.
 MARGIN = 4.0
-# MAPPO's gain at this budget swings with float rounding the code does not fix (the same
-# code gave +4.33 and +1.28 on two machines: docs/training.md "The learning test"), so
-# its case asks for a gain that both clear.
-MARGINS = {"mappo": 1.0}
+# MAPPO's and TASRP's gains at this budget swing with float rounding (MAPPO: the same code
+# gave +4.33 and +1.28 on two machines; TASRP: +9.01 and +4.00 from one matmul's summation
+# order in the backward: docs/training.md "The learning test"), so their cases ask for a
+# gain that both measurements clear and a policy that does not learn does not.
+MARGINS = {"mappo": 1.0, "tasrp": 2.0}
 
 
 def learning_config(algorithm: str):
