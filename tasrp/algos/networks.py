@@ -39,16 +39,16 @@ def actor_input_size(obs_size: int, train: TrainConfig, agents: int) -> int:
     return obs_size + (agents if train.actor_agent_id else 0)
 
 
+def dense_initializers(gain: float) -> tuple[Any, Any]:
+    """The (kernel, bias) initialisers of every dense layer: orthogonal(gain), zeros."""
+    return nn.initializers.orthogonal(gain), nn.initializers.zeros
+
+
 def dense(features: int, gain: float, name: str | None = None, dtype: Any = None) -> nn.Dense:
     """Dense layer with orthogonal(gain) kernel and zero bias; float32 parameters, computed in
     `dtype` (None: the inputs' dtype)."""
-    return nn.Dense(
-        features,
-        kernel_init=nn.initializers.orthogonal(gain),
-        bias_init=nn.initializers.zeros,
-        name=name,
-        dtype=dtype,
-    )
+    kernel_init, bias_init = dense_initializers(gain)
+    return nn.Dense(features, kernel_init=kernel_init, bias_init=bias_init, name=name, dtype=dtype)
 
 
 class DenseParams(nn.Module):
@@ -62,10 +62,9 @@ class DenseParams(nn.Module):
 
     @nn.compact
     def __call__(self, in_features: int) -> tuple[Array, Array]:
-        kernel = self.param(
-            "kernel", nn.initializers.orthogonal(self.gain), (in_features, self.features)
-        )
-        return kernel, self.param("bias", nn.initializers.zeros, (self.features,))
+        kernel_init, bias_init = dense_initializers(self.gain)
+        kernel = self.param("kernel", kernel_init, (in_features, self.features))
+        return kernel, self.param("bias", bias_init, (self.features,))
 
 
 class MLP(nn.Module):

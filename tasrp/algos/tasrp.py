@@ -27,6 +27,7 @@ from typing import Any, NamedTuple
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from tasrp.algos import observation_geometry as obs_geo
 from tasrp.algos.base import Algorithm, Batch, LearnerState, PolicyFn, PolicyOutput
@@ -94,9 +95,8 @@ class TasrpActor(nn.Module):
         kernel = jnp.concatenate([kernel for kernel, _ in heads], axis=1)
         bias = jnp.concatenate([bias for _, bias in heads])
         outputs = features @ kernel + bias
-        tracking, safety, gate_logit = jnp.split(
-            outputs, [ACTION_SIZE, ACTION_SIZE + RESIDUAL_SIZE], axis=-1
-        )
+        ends = np.cumsum([size for _, size in HEADS])
+        tracking, safety, gate_logit = jnp.split(outputs, ends[:-1], axis=-1)
         log_std = LogStd(
             ACTION_SIZE, self.init_log_std, self.min_log_std, self.max_log_std, name="log_std"
         )()
