@@ -427,7 +427,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "eval.instances": (1, 1_048_576),
     "eval.seed": (0, 2**31 - 1),
     "env.episode_actions": (1, 100_000),
-    "env.cost_shaping_weight": (0.0, 100.0),
+    "env.cost_shaping_weight": (0.0, 1000.0),
     "env.reward_progress": (0.0, 1000.0),
     "env.reward_proximity": (0.0, 100.0),
     "env.reward_proximity_length": (1e-3, 100.0),
