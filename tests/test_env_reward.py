@@ -215,7 +215,8 @@ def test_reward_weights_are_part_of_the_run_identity():
     with pytest.raises(ConfigError, match="env.cost_shaping_weight"):
         make_run_config("tasrp", env={"cost_shaping_weight": -1.0})
     # w = N = 1000 pays the shaped intrusion in full each step (the scale before issue 30).
-    assert make_run_config("tasrp", env={"cost_shaping_weight": 1000.0}).env.cost_shaping_weight == 1000.0
+    full = make_run_config("tasrp", env={"cost_shaping_weight": 1000.0})
+    assert full.env.cost_shaping_weight == 1000.0
     with pytest.raises(ConfigError, match="env.cost_shaping_weight"):
         make_run_config("tasrp", env={"cost_shaping_weight": 1000.5})
 
