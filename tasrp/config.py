@@ -15,7 +15,7 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any
 
-from tasrp.env.params import NOISE_MODES, SCENARIOS, EnvParams
+from tasrp.env.params import NOISE_MODES, SCENARIOS, TEAM_PROGRESS_MEASURES, EnvParams
 
 ALGORITHM_NAMES = (
     "mappo",
@@ -328,6 +328,7 @@ FIELDS_ADDED_AS_BEFORE: dict[tuple[str, str], Any] = {
 # canonical JSON at that default, so every recorded run keeps its identity.
 FIELDS_OMITTED_AT_DEFAULT: dict[tuple[str, str], Any] = {
     ("train", "compute_dtype"): "float32",
+    ("env", "team_progress_measure"): "nearest",
 }
 
 
@@ -489,6 +490,12 @@ def validate_ranges(config: RunConfig) -> None:
             "train.hidden_sizes",
             list(train.hidden_sizes),
             f"{layers[0]} to {layers[1]} layer widths, each in [{widths[0]}, {widths[1]}]",
+        )
+    if config.env.team_progress_measure not in TEAM_PROGRESS_MEASURES:
+        raise ConfigError(
+            "env.team_progress_measure",
+            config.env.team_progress_measure,
+            f"one of {list(TEAM_PROGRESS_MEASURES)}",
         )
     if train.compute_dtype not in COMPUTE_DTYPES:
         raise ConfigError(

@@ -238,3 +238,32 @@ def test_reward_weights_are_part_of_the_run_identity():
 def test_reward_weights_are_range_checked(key, value):
     with pytest.raises(ConfigError, match=f"env.{key}"):
         make_run_config("mappo", env={key: value})
+
+
+def test_mean_progress_pays_each_uavs_own_approach_to_both():
+    # The nearer pursuer holds at 0.30 m; the other closes from 1.0 to 0.8 m.
+    nearest = reward([1.0, 0.30], [0.8, 0.30])
+    mean = reward([1.0, 0.30], [0.8, 0.30], team_progress_measure="mean")
+    # "nearest" does not see the farther UAV's approach; "mean" pays both 5.0 x 0.2 / 2.
+    np.testing.assert_allclose(mean - nearest, [0.5, 0.5], rtol=1e-5)
+    # Both closing 0.1 m: the two measures agree.
+    np.testing.assert_allclose(
+        reward([1.0, 0.30], [0.9, 0.20], team_progress_measure="mean"),
+        reward([1.0, 0.30], [0.9, 0.20]),
+        rtol=1e-5,
+    )
+    # Proximity and capture stay the nearer pursuer's: the farther UAV's arrival adds nothing.
+    # UAV 0 holds inside r_c at 0.10 m; UAV 1 arrives from 0.30 to 0.20 m: only its progress pays.
+    far_arrives = reward([0.10, 0.30], [0.10, 0.20], team_progress_measure="mean")
+    far_stays = reward([0.10, 0.30], [0.10, 0.30], team_progress_measure="mean")
+    np.testing.assert_allclose(far_arrives - far_stays, [0.25, 0.25], rtol=1e-4)
+
+
+def test_team_progress_measure_is_checked_and_in_the_hash_only_when_set():
+    default = make_run_config("tasrp")
+    assert "team_progress_measure" not in default.canonical_json()  # recorded hashes kept
+    mean = make_run_config("tasrp", env={"team_progress_measure": "mean"})
+    assert mean.config_hash() != default.config_hash()
+    assert make_run_config("tasrp", env={"team_progress_measure": "nearest"}) == default
+    with pytest.raises(ConfigError, match="env.team_progress_measure"):
+        make_run_config("tasrp", env={"team_progress_measure": "nearer"})

@@ -8,6 +8,8 @@ from typing import Any
 
 SCENARIOS = ("mixed", "random", "blocking", "gate")
 NOISE_MODES = ("clean", "noisy")
+# Whose approach the team progress term pays (tasrp.env.reward.team_progress).
+TEAM_PROGRESS_MEASURES = ("nearest", "mean")
 
 
 @dataclass(frozen=True)
@@ -91,7 +93,8 @@ class EnvParams:
 
     # Team reward and safety cost (tasrp.env.reward; the paper gives no formula, SPEC §3, §4).
     # Part of the run config, so a calibrated choice changes the run's identity.
-    reward_progress: float = 5.0  # per m the nearest pursuer's target distance closes
+    reward_progress: float = 5.0  # per m the team's target distance closes
+    team_progress_measure: str = "nearest"  # the nearest pursuer's distance, or both UAVs' mean
     reward_proximity: float = 0.02
     reward_proximity_length: float = 0.5  # m
     reward_capture: float = 0.2  # per action while either UAV is within r_c

@@ -6,6 +6,7 @@ Capture(t) = exists i with D_i <= r_c (Eq. 10), so the task terms measure the pa
 its nearest pursuer, D_team = min_i D_i, and are paid to both UAVs (HARL's shared reward):
 
     r_i = k_prog (D_team,t - D_team,t+1)           team progress towards the target [m]
+                                                   (D_team = mean_i D_i with "mean" progress)
         + k_prox exp(-D_team,t+1 / l_prox)         team proximity
         + k_cap 1(D_team,t+1 <= r_c)               capture bonus while either UAV is within r_c
         - k_sep (1 - d_12 / d_min)_+               separation penalty below d_min, to both
@@ -109,9 +110,15 @@ def safety_cost(uav_pos: Array, obstacles: Array, failure: Array, params: EnvPar
 
 
 def team_progress(dist_before: Array, dist_after: Array, params: EnvParams) -> Array:
-    """The team progress term []: reward_progress x how much the nearer pursuer's target
-    distance closed over the step (dist_* [2], m)."""
-    return params.reward_progress * (dist_before.min() - dist_after.min())
+    """The team progress term []: reward_progress x how much the team's target distance
+    closed over the step (dist_* [2], m). The team's distance is the nearer pursuer's
+    (`team_progress_measure` "nearest", Eq. 10's capture by either UAV) or the mean of both
+    UAVs' ("mean": each UAV's own approach pays both, half as much)."""
+    if params.team_progress_measure == "mean":
+        return params.reward_progress * jnp.mean(dist_before - dist_after)
+    if params.team_progress_measure == "nearest":
+        return params.reward_progress * (dist_before.min() - dist_after.min())
+    raise ValueError(f"unknown team_progress_measure {params.team_progress_measure!r}")
 
 
 def task_reward(
