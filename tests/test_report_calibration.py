@@ -137,7 +137,7 @@ def test_calibration_rows_hold_the_planted_rates_shares_and_curves(database, rep
     assert "collisions <= 0.5 %: FAIL" in mappo["check"] and "std < 1: FAIL" in mappo["check"]
     for algorithm in ("happo", "hatrpo", "macpo"):
         assert rows[algorithm]["check"] == tt.MISSING
-        assert rows[algorithm]["missing"].endswith("experiments/calibration/fidelity.yaml")
+        assert rows[algorithm]["missing"].endswith("experiments/calibration/defaults.yaml")
     frame = pd.read_csv(report / "calibration.csv")
     row = frame[frame["algorithm"] == "mappo"].iloc[0]
     assert row["collision_share"] == pytest.approx(2 / 32)  # both scenarios pooled

@@ -1,4 +1,4 @@
-# Issue 30, "A calibration table ... for all five algorithms with the fixed settings": the
+# Issue 30, the device slice of experiments/calibration/defaults.yaml: the three
 # heterogeneous-agent algorithms at today's defaults, seeds 0-2, 12 % of the budget,
 # validation protocol. MAPPO's and TASRP's seeds 0-2 at these defaults are already in
 # registry/calibration.db (experiment calibration-precision-float32, same config hashes);

@@ -27,7 +27,7 @@ RUN_COLUMNS = (
     "throughput",
 )
 GRID_FILES = {
-    "calibration": "experiments/calibration/fidelity.yaml",
+    "calibration": "experiments/calibration/defaults.yaml",
     "main": "experiments/paper-main.yaml",
     "noise": "experiments/paper-noise.yaml",
     "ablation": "experiments/paper-ablation.yaml",
