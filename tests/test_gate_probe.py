@@ -1,0 +1,48 @@
+"""scripts/gate_probe.py's gate variants on a freshly initialised TASRP actor: the learned
+variant is the policy itself, `open` holds the base gate at 1 and `shut` at 0, and nothing
+but the gate moves. Its rates on planted episode statistics follow by hand."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from entrypoint import load_script
+
+from tasrp.algos.tasrp import TasrpActor
+from tasrp.training.episode_stats import initial_stats
+from tasrp.training.train import PolicyParams
+
+gate_probe = load_script("gate_probe")
+
+
+def test_the_variants_hold_the_gate_and_change_nothing_else():
+    actor = TasrpActor(hidden_sizes=(32, 32), init_log_std=-0.7, residual_max=0.22,
+                       min_log_std=-20.0, max_log_std=-0.1)  # fmt: skip
+    obs = jax.random.normal(jax.random.PRNGKey(1), (64, 2, 57))
+    params = actor.init(jax.random.PRNGKey(0), obs)
+    stacked = gate_probe.gate_variants(PolicyParams(params, None))
+    heads = [actor.apply(jax.tree.map(lambda leaf, m=m: leaf[m], stacked.actor_params), obs)
+             for m in range(len(gate_probe.VARIANTS))]  # fmt: skip
+    learned, opened, shut = heads
+    reference = actor.apply(params, obs)
+    np.testing.assert_array_equal(learned.gate, reference.gate)
+    assert float(reference.gate.min()) > 0.0 and float(reference.gate.max()) < 1.0
+    np.testing.assert_array_equal(opened.gate, jnp.ones_like(reference.gate))
+    assert float(shut.gate.max()) < 1e-16  # sigmoid(logit - 40): no residual to float32 precision
+    for variant in heads:
+        np.testing.assert_array_equal(variant.tracking, reference.tracking)
+        np.testing.assert_array_equal(variant.residual, reference.residual)
+        np.testing.assert_array_equal(variant.log_std, reference.log_std)
+
+
+def test_rates_are_the_shares_of_episodes():
+    stats = initial_stats((1, 4))._replace(
+        captured_any=np.array([[True, True, False, True]]),
+        crash_obstacle=np.array([[False, True, True, False]]),
+        crash_boundary=np.array([[False, False, False, True]]),
+        collision_uav=np.array([[False, False, False, False]]),
+    )
+    assert gate_probe.rates(stats) == {
+        "success": 0.75, "obstacle_crash": 0.5, "boundary_crash": 0.25, "collision": 0.0
+    }
