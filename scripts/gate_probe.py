@@ -2,7 +2,7 @@
 
 Re-runs a finished TASRP run's stored policy (its `policy` artifact, as `tasrp evaluate`
 does) on the validation protocol's episodes in three variants that differ only in the gate,
-all on the same episodes in one program:
+all on the same episodes:
 
 - `learned`: the policy as trained;
 - `open`: the base gate held at 1, so the fusion weight is alpha = alpha_max r (Eq. 24) and
@@ -29,12 +29,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from tasrp.config import VALIDATION_PROTOCOL, VALIDATION_SCENARIOS
-from tasrp.env.observation import observation_noise_std
 from tasrp.platform.reevaluate import ReevaluationError, evaluation_protocol, find_policy
 from tasrp.store.database import open_database
 from tasrp.training.evaluate import ScenarioEvaluator
@@ -44,15 +41,15 @@ GATE_SHIFT = 40.0
 VARIANTS = {"learned": 0.0, "open": GATE_SHIFT, "shut": -GATE_SHIFT}
 
 
-def gate_variants(policy: PolicyParams) -> PolicyParams:
-    """The policy's three gate variants stacked on a leading axis `[3, ...]` (VARIANTS'
-    order): the gate head's bias shifted by 0, +GATE_SHIFT and -GATE_SHIFT."""
+def gate_variants(policy: PolicyParams) -> dict[str, PolicyParams]:
+    """The policy's gate variants by VARIANTS' names: the gate head's bias shifted by 0,
+    +GATE_SHIFT and -GATE_SHIFT."""
     params = policy.actor_params["params"]
-    variants = []
-    for shift in VARIANTS.values():
+    variants = {}
+    for name, shift in VARIANTS.items():
         gate = {**params["gate"], "bias": params["gate"]["bias"] + shift}
-        variants.append(policy._replace(actor_params={"params": {**params, "gate": gate}}))
-    return jax.tree.map(lambda *leaves: jnp.stack(leaves), *variants)
+        variants[name] = policy._replace(actor_params={"params": {**params, "gate": gate}})
+    return variants
 
 
 def rates(stats: Any) -> dict[str, float]:
@@ -89,12 +86,13 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
             return 2
         config = dataclasses.replace(found.config, eval=protocol)
-        stacked = gate_variants(load_policy_file(found.policy_path, config))
+        variants = gate_variants(load_policy_file(found.policy_path, config))
         evaluator = ScenarioEvaluator(config, make_policy_apply(config))
-        noise = jnp.stack([observation_noise_std(config.env)] * len(VARIANTS))
         for scenario in args.scenarios:
-            per_variant, _ = evaluator.group_episodes(scenario, stacked, noise)
-            for name, (stats, _) in zip(VARIANTS, per_variant, strict=True):
+            # One variant at a time: the CPU hangs on evaluations of several policies at
+            # these sizes (SPEC section 9), and the episodes are the same for each.
+            for name, variant in variants.items():
+                stats, _, _ = evaluator.episodes(scenario, variant)
                 key = f"run {found.run_id} {scenario} {name}"
                 results[key] = rates(stats)
                 print(key, json.dumps(results[key]), flush=True)

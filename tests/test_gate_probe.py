@@ -21,9 +21,9 @@ def test_the_variants_hold_the_gate_and_change_nothing_else():
                        min_log_std=-20.0, max_log_std=-0.1)  # fmt: skip
     obs = jax.random.normal(jax.random.PRNGKey(1), (64, 2, 57))
     params = actor.init(jax.random.PRNGKey(0), obs)
-    stacked = gate_probe.gate_variants(PolicyParams(params, None))
-    heads = [actor.apply(jax.tree.map(lambda leaf, m=m: leaf[m], stacked.actor_params), obs)
-             for m in range(len(gate_probe.VARIANTS))]  # fmt: skip
+    variants = gate_probe.gate_variants(PolicyParams(params, None))
+    assert list(variants) == ["learned", "open", "shut"]
+    heads = [actor.apply(variant.actor_params, obs) for variant in variants.values()]
     learned, opened, shut = heads
     reference = actor.apply(params, obs)
     np.testing.assert_array_equal(learned.gate, reference.gate)
