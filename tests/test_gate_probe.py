@@ -1,6 +1,7 @@
 """scripts/gate_probe.py's gate variants on a freshly initialised TASRP actor: the learned
 variant is the policy itself, `open` holds the base gate at 1 and `shut` at 0, and nothing
-but the gate moves. Its rates on planted episode statistics follow by hand."""
+but the gate moves; the teacher variant adds M(alpha_max r delta_tea) on real observations.
+Its rates on planted episode statistics follow by hand."""
 
 from __future__ import annotations
 
@@ -9,7 +10,11 @@ import jax.numpy as jnp
 import numpy as np
 from entrypoint import load_script
 
+from tasrp.algos import observation_geometry as obs_geo
 from tasrp.algos.tasrp import TasrpActor
+from tasrp.config import make_run_config
+from tasrp.env import PursuitEnv
+from tasrp.env.batched import BatchedPursuitEnv
 from tasrp.training.episode_stats import initial_stats
 from tasrp.training.train import PolicyParams
 
@@ -46,3 +51,19 @@ def test_rates_are_the_shares_of_episodes():
     assert gate_probe.rates(stats) == {
         "success": 0.75, "obstacle_crash": 0.5, "boundary_crash": 0.25, "collision": 0.0
     }
+
+
+def test_the_teacher_variant_adds_the_risk_gated_teacher_to_roll_and_pitch():
+    config = make_run_config("tasrp")
+    env = BatchedPursuitEnv(PursuitEnv(config.env), 32)
+    obs = env.reset(jax.random.PRNGKey(3)).obs  # [32, 2, 55], real layouts near obstacles
+    tracking = jax.random.normal(jax.random.PRNGKey(4), obs.shape[:-1] + (4,))
+    apply = gate_probe.teacher_apply(config, lambda _params, _obs: tracking)
+    got = np.asarray(apply(None, obs))
+    risk = np.asarray(obs_geo.explicit_risk(obs, config.env, config.tasrp))
+    teacher = np.asarray(obs_geo.teacher_residual(obs, config.env, config.tasrp))
+    assert (risk > 0).mean() > 0.5 and np.abs(teacher).max() > 0.01  # the probe can act
+    np.testing.assert_allclose(got[..., [0, 3]], np.asarray(tracking)[..., [0, 3]], rtol=1e-6)
+    expected = config.tasrp.alpha_max * risk[..., None] * teacher
+    np.testing.assert_allclose(got[..., 1:3] - np.asarray(tracking)[..., 1:3], expected,
+                               atol=1e-6)  # fmt: skip
