@@ -1,6 +1,6 @@
 """scripts/gate_probe.py's gate variants on a freshly initialised TASRP actor: the learned
 variant is the policy itself, `open` holds the base gate at 1 and `shut` at 0, and nothing
-but the gate moves; the teacher variant adds M(alpha_max r delta_tea) on real observations.
+but the gate moves; the teacher variant adds M(alpha_max r delta_tea) on planted observations.
 Its rates on planted episode statistics follow by hand."""
 
 from __future__ import annotations
@@ -13,8 +13,7 @@ from entrypoint import load_script
 from tasrp.algos import observation_geometry as obs_geo
 from tasrp.algos.tasrp import TasrpActor
 from tasrp.config import make_run_config
-from tasrp.env import PursuitEnv
-from tasrp.env.batched import BatchedPursuitEnv
+from tasrp.env import layout_index as idx
 from tasrp.training.episode_stats import initial_stats
 from tasrp.training.train import PolicyParams
 
@@ -53,10 +52,21 @@ def test_rates_are_the_shares_of_episodes():
     }
 
 
+def _planted_observations(key: jax.Array) -> jax.Array:
+    """obs [32, 2, 55]: uniform features, with every obstacle slot active, 0.3 m in radius,
+    full height and within 1.8 m of the UAV (made up, so that risk and teacher are not 0)."""
+    obs = jax.random.uniform(key, (32, 2, 55), minval=-1.0, maxval=1.0)
+    first = idx.OBSTACLES.start
+    for slot in range((idx.OBSTACLES.stop - first) // idx.OBSTACLE_FEATURES):
+        base = first + slot * idx.OBSTACLE_FEATURES
+        obs = obs.at[..., base : base + 3].multiply(0.3)
+        obs = obs.at[..., base + 3 : base + 6].set(jnp.array([0.1, 1.0, 1.0]))
+    return obs
+
+
 def test_the_teacher_variant_adds_the_risk_gated_teacher_to_roll_and_pitch():
     config = make_run_config("tasrp")
-    env = BatchedPursuitEnv(PursuitEnv(config.env), 32)
-    obs = env.reset(jax.random.PRNGKey(3)).obs  # [32, 2, 55], real layouts near obstacles
+    obs = _planted_observations(jax.random.PRNGKey(3))
     tracking = jax.random.normal(jax.random.PRNGKey(4), obs.shape[:-1] + (4,))
     apply = gate_probe.teacher_apply(config, lambda _params, _obs: tracking)
     got = np.asarray(apply(None, obs))
