@@ -190,30 +190,45 @@ def _quantiles(values: Any) -> dict[str, float] | None:
             "p90": round(float(p90), 3)}
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def probe_parser(description: str, runs_help: str, instances: int) -> argparse.ArgumentParser:
+    """The arguments of the CPU probes that re-run stored policies (this script,
+    gate_probe.py): --db, --runs, --instances (default `instances`), --scenarios, --out."""
+    parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--db", required=True, help="database URL or SQLite path")
-    parser.add_argument("--runs", nargs="+", required=True, help="run ids (done, with a policy)")
-    parser.add_argument("--instances", type=int, default=128, help="episodes per scenario")
+    parser.add_argument("--runs", nargs="+", required=True, help=runs_help)
+    parser.add_argument("--instances", type=int, default=instances, help="episodes per scenario")
     parser.add_argument("--scenarios", nargs="+", default=list(VALIDATION_SCENARIOS))
     parser.add_argument("--out", type=Path, help="write the numbers as JSON here")
+    return parser
+
+
+def stored_policy(
+    database: Any, ref: str, instances: int, scenarios: list[str]
+) -> tuple[int, RunConfig, Any]:
+    """(run id, config, policy) of a done run with a stored policy: its config with the
+    validation protocol of one round of `instances` episodes on `scenarios`, and its policy
+    file loaded. Raises ReevaluationError (one line) for a run that has none."""
+    found = find_policy(database, ref, Path.cwd())
+    protocol = evaluation_protocol(found.config, rounds=1, instances=instances,
+                                   scenarios=tuple(scenarios), protocol=VALIDATION_PROTOCOL)
+    config = dataclasses.replace(found.config, eval=protocol)
+    return found.run_id, config, load_policy_file(found.policy_path, config)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = probe_parser(__doc__.split("\n\n")[0], "run ids (done, with a policy)", 128)
     args = parser.parse_args(argv)
     database = open_database(args.db, upgrade=False, must_exist=True)
     results: dict[str, Any] = {}
     for ref in args.runs:
         try:
-            found = find_policy(database, ref, Path.cwd())
-            protocol = evaluation_protocol(found.config, rounds=1, instances=args.instances,
-                                           scenarios=tuple(args.scenarios),
-                                           protocol=VALIDATION_PROTOCOL)
+            run_id, config, policy = stored_policy(database, ref, args.instances, args.scenarios)
         except ReevaluationError as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
-        config = dataclasses.replace(found.config, eval=protocol)
-        policy = load_policy_file(found.policy_path, config)
         for scenario in args.scenarios:
             numbers = describe(record_episodes(config, policy, scenario), config)
-            key = f"run {found.run_id} {config.algorithm} {scenario}"
+            key = f"run {run_id} {config.algorithm} {scenario}"
             results[key] = numbers
             print(key, json.dumps(numbers, indent=1), flush=True)
     if args.out:

@@ -26,24 +26,22 @@ Nothing is written to the database.
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import json
 import sys
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import jax
-import numpy as np
+from failure_anatomy import probe_parser, stored_policy
 
 from tasrp.algos import observation_geometry as obs_geo
-from tasrp.config import VALIDATION_PROTOCOL, VALIDATION_SCENARIOS, RunConfig
+from tasrp.config import RunConfig
+from tasrp.contract import EvaluationRow
 from tasrp.env.geometry import embed_roll_pitch
-from tasrp.platform.reevaluate import ReevaluationError, evaluation_protocol, find_policy
+from tasrp.platform.reevaluate import ReevaluationError
 from tasrp.store.database import open_database
 from tasrp.training.evaluate import ScenarioEvaluator
-from tasrp.training.train import PolicyParams, load_policy_file, make_policy_apply
+from tasrp.training.train import PolicyParams, make_policy_apply
 
 GATE_SHIFT = 40.0
 VARIANTS = {"learned": 0.0, "open": GATE_SHIFT, "shut": -GATE_SHIFT}
@@ -76,53 +74,44 @@ def teacher_apply(
     return jax.jit(apply)
 
 
-def rates(stats: Any) -> dict[str, float]:
-    """Success and failure rates of the episodes in EpisodeStats `[rounds, instances]`."""
+def rates(row: EvaluationRow) -> dict[str, float]:
+    """Success and failure rates of one evaluation round (`round_metrics`'s row); collision:
+    the share of its episodes that ended in one."""
     return {
-        "success": float(np.mean(stats.captured_any)),
-        "obstacle_crash": float(np.mean(stats.crash_obstacle)),
-        "boundary_crash": float(np.mean(stats.crash_boundary)),
-        "collision": float(np.mean(stats.collision_uav)),
+        "success": row.success_rate,
+        "obstacle_crash": row.obstacle_crash_rate,
+        "boundary_crash": row.boundary_crash_rate,
+        "collision": row.inter_uav_collisions / row.instances,
     }
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--db", required=True, help="database URL or SQLite path")
-    parser.add_argument("--runs", nargs="+", required=True, help="TASRP run ids with a policy")
-    parser.add_argument("--instances", type=int, default=256, help="episodes per scenario")
-    parser.add_argument("--scenarios", nargs="+", default=list(VALIDATION_SCENARIOS))
-    parser.add_argument("--out", type=Path, help="write the numbers as JSON here")
+    parser = probe_parser(__doc__.split("\n\n")[0], "TASRP run ids with a policy", 256)
     args = parser.parse_args(argv)
     database = open_database(args.db, upgrade=False, must_exist=True)
     results: dict[str, Any] = {}
     for ref in args.runs:
         try:
-            found = find_policy(database, ref, Path.cwd())
-            protocol = evaluation_protocol(found.config, rounds=1, instances=args.instances,
-                                           scenarios=tuple(args.scenarios),
-                                           protocol=VALIDATION_PROTOCOL)
+            run_id, config, policy = stored_policy(database, ref, args.instances, args.scenarios)
         except ReevaluationError as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
-        if not found.config.algorithm.startswith("tasrp"):
-            print(f"error: run {found.run_id} is {found.config.algorithm}, not TASRP",
-                  file=sys.stderr)
+        if not config.algorithm.startswith("tasrp"):
+            print(f"error: run {run_id} is {config.algorithm}, not TASRP", file=sys.stderr)
             return 2
-        config = dataclasses.replace(found.config, eval=protocol)
-        variants = gate_variants(load_policy_file(found.policy_path, config))
         policy_apply = make_policy_apply(config)
         evaluator = ScenarioEvaluator(config, policy_apply)
-        evaluators = dict.fromkeys(variants, evaluator)
-        evaluators["teacher"] = ScenarioEvaluator(config, teacher_apply(config, policy_apply))
-        variants["teacher"] = variants["shut"]
+        gates = gate_variants(policy)
+        teacher = ScenarioEvaluator(config, teacher_apply(config, policy_apply))
+        variants = [(name, evaluator, params) for name, params in gates.items()]
+        variants.append(("teacher", teacher, gates["shut"]))
         for scenario in args.scenarios:
             # One variant at a time: the CPU hangs on evaluations of several policies at
             # these sizes (SPEC section 9), and the episodes are the same for each.
-            for name, variant in variants.items():
-                stats, _, _ = evaluators[name].episodes(scenario, variant)
-                key = f"run {found.run_id} {scenario} {name}"
-                results[key] = rates(stats)
+            for name, variant_evaluator, params in variants:
+                [row], _ = variant_evaluator.scenario(scenario, params)
+                key = f"run {run_id} {scenario} {name}"
+                results[key] = rates(row)
                 print(key, json.dumps(results[key]), flush=True)
     if args.out:
         args.out.write_text(json.dumps(results, indent=1) + "\n")

@@ -18,7 +18,12 @@ SMOKE_GRID = ROOT / "experiments" / "smoke.yaml"
 
 
 def load_script(name: str) -> ModuleType:
-    """scripts/<name>.py as a module (the scripts are not part of the package)."""
+    """scripts/<name>.py as a module (the scripts are not part of the package). scripts/ is
+    put on sys.path, as running a script puts its own folder, so that scripts import each
+    other's helpers as they do when run."""
+    scripts = str(ROOT / "scripts")
+    if scripts not in sys.path:
+        sys.path.insert(0, scripts)
     spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module  # a dataclass resolves its annotations through its module

@@ -13,8 +13,9 @@ from entrypoint import load_script
 from tasrp.algos import observation_geometry as obs_geo
 from tasrp.algos.tasrp import TasrpActor
 from tasrp.config import make_run_config
+from tasrp.contract import EvaluationRow
 from tasrp.env import layout_index as idx
-from tasrp.training.episode_stats import initial_stats
+from tasrp.training.episode_stats import initial_stats, round_metrics
 from tasrp.training.train import PolicyParams
 
 gate_probe = load_script("gate_probe")
@@ -41,13 +42,15 @@ def test_the_variants_hold_the_gate_and_change_nothing_else():
 
 
 def test_rates_are_the_shares_of_episodes():
-    stats = initial_stats((1, 4))._replace(
-        captured_any=np.array([[True, True, False, True]]),
-        crash_obstacle=np.array([[False, True, True, False]]),
-        crash_boundary=np.array([[False, False, False, True]]),
-        collision_uav=np.array([[False, False, False, False]]),
+    stats = initial_stats((4,))._replace(
+        length=np.array([10, 10, 10, 10]),
+        captured_any=np.array([True, True, False, True]),
+        crash_obstacle=np.array([False, True, True, False]),
+        crash_boundary=np.array([False, False, False, True]),
+        collision_uav=np.array([False, False, False, False]),
     )
-    assert gate_probe.rates(stats) == {
+    row = EvaluationRow(scenario="random", round=0, **round_metrics(stats, 0.02))
+    assert gate_probe.rates(row) == {
         "success": 0.75, "obstacle_crash": 0.5, "boundary_crash": 0.25, "collision": 0.0
     }
 
