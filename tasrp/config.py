@@ -439,6 +439,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "env.reward_thrust": (0.0, 100.0),
     "env.gate_uav_start_clearance": (0.0, 6.0),
     "env.max_body_rate": (1.0, 10_000.0),
+    "tasrp.aux_weight": (0.0, 1000.0),
     "tasrp.cost_budget": (0.0, 1e6),
     "trust_region.max_kl": (1e-8, 10.0),
 }

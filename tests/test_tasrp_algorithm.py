@@ -25,7 +25,7 @@ from tasrp.algos.tasrp import (
     tasrp_metric_names,
     tasrp_switches,
 )
-from tasrp.config import make_run_config
+from tasrp.config import ConfigError, make_run_config
 from tasrp.env import layout_index as idx
 from tasrp.env.params import EnvParams
 
@@ -488,3 +488,9 @@ def test_no_gate_no_cost_combines_both_and_keeps_teacher_and_residual():
     assert (config.use_explicit_risk, config.use_cost) == (False, False)
     assert (config.use_teacher, config.use_residual) == (True, True)
     assert math.isclose(config.aux_weight, 0.30)
+
+
+def test_aux_weight_is_range_checked():
+    assert make_run_config("tasrp", tasrp={"aux_weight": 30.0}).tasrp.aux_weight == 30.0
+    with pytest.raises(ConfigError, match="tasrp.aux_weight"):
+        make_run_config("tasrp", tasrp={"aux_weight": -0.3})
