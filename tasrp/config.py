@@ -35,6 +35,11 @@ VALIDATION_SCENARIOS = ("random", "blocking", "gate")
 TEST_PROTOCOL, VALIDATION_PROTOCOL = "test", "validation"
 EVAL_PROTOCOLS = (TEST_PROTOCOL, VALIDATION_PROTOCOL)
 COMPUTE_DTYPES = ("float32", "bfloat16")  # train.compute_dtype
+# train.lr_schedule: Table 5's fixed rate, or skrl's KLAdaptiveLR as IsaacLab's skrl agent
+# configs use it (docs/training.md "A KL-adaptive learning rate"); built for the algorithms
+# whose epochs are `ppo.ppo_update`'s.
+LR_SCHEDULES = ("fixed", "kl_adaptive")
+KL_ADAPTIVE_ALGORITHMS = ("mappo", *(name for name in ALGORITHM_NAMES if name.startswith("tasrp")))
 _CONFIG_HASH = re.compile(r"[0-9a-f]{64}")
 
 
@@ -81,6 +86,10 @@ class TrainConfig:
     # The dtype of the hidden layers' matmuls and activations; parameters, output heads,
     # losses and the optimiser stay float32 (docs/training.md "Precision").
     compute_dtype: str = "float32"
+    # Table 5's rate held fixed, or adapted after each epoch to the epoch's mean KL (skrl's
+    # KLAdaptiveLR: / 1.5 above 2 kl_threshold, x 1.5 below kl_threshold / 2, in [1e-6, 1e-2]).
+    lr_schedule: str = "fixed"
+    kl_threshold: float = 0.016  # IsaacLab's skrl PPO and MAPPO agent configs
 
     @property
     def steps_per_iteration(self) -> int:
@@ -329,6 +338,8 @@ FIELDS_ADDED_AS_BEFORE: dict[tuple[str, str], Any] = {
 FIELDS_OMITTED_AT_DEFAULT: dict[tuple[str, str], Any] = {
     ("train", "compute_dtype"): "float32",
     ("env", "team_progress_measure"): "nearest",
+    ("train", "lr_schedule"): "fixed",
+    ("train", "kl_threshold"): 0.016,
 }
 
 
@@ -424,6 +435,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "train.value_coef": (0.0, 100.0),
     "train.min_log_std": (-20.0, 2.0),
     "train.max_log_std": (-20.0, 2.0),
+    "train.kl_threshold": (1e-6, 1.0),
     "eval.rounds": (1, 1000),
     "eval.instances": (1, 1_048_576),
     "eval.seed": (0, 2**31 - 1),
@@ -497,6 +509,14 @@ def validate_ranges(config: RunConfig) -> None:
             "env.team_progress_measure",
             config.env.team_progress_measure,
             f"one of {list(TEAM_PROGRESS_MEASURES)}",
+        )
+    if train.lr_schedule not in LR_SCHEDULES:
+        raise ConfigError("train.lr_schedule", train.lr_schedule, f"one of {list(LR_SCHEDULES)}")
+    if train.lr_schedule != "fixed" and config.algorithm not in KL_ADAPTIVE_ALGORITHMS:
+        raise ConfigError(
+            "train.lr_schedule",
+            train.lr_schedule,
+            f"fixed for {config.algorithm} (kl_adaptive: {', '.join(KL_ADAPTIVE_ALGORITHMS)})",
         )
     if train.compute_dtype not in COMPUTE_DTYPES:
         raise ConfigError(

@@ -72,9 +72,18 @@ class Critics:
         return coef * sum(counted.values()), errors
 
 
-def make_optimizer(train: TrainConfig) -> optax.GradientTransformation:
-    """Adam (lr from Table 5, eps 1e-5) after global-norm gradient clipping."""
+def clipped_adam(learning_rate: Any, max_grad_norm: float) -> optax.GradientTransformation:
+    """Adam (eps 1e-5) after global-norm gradient clipping."""
     return optax.chain(
-        optax.clip_by_global_norm(train.max_grad_norm),
-        optax.adam(train.learning_rate, eps=1e-5),
+        optax.clip_by_global_norm(max_grad_norm), optax.adam(learning_rate, eps=1e-5)
     )
+
+
+def make_optimizer(train: TrainConfig) -> optax.GradientTransformation:
+    """`clipped_adam` at Table 5's rate; with train.lr_schedule kl_adaptive the rate is a
+    hyper-parameter in the optimiser state (`opt_state.hyperparams["learning_rate"]`, which
+    `ppo.adapt_learning_rate` moves)."""
+    if train.lr_schedule == "kl_adaptive":
+        scheduled = optax.inject_hyperparams(clipped_adam, static_args=("max_grad_norm",))
+        return scheduled(learning_rate=train.learning_rate, max_grad_norm=train.max_grad_norm)
+    return clipped_adam(train.learning_rate, train.max_grad_norm)

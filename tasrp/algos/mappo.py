@@ -12,7 +12,7 @@ from tasrp.algos.base import Algorithm, Batch, LearnerState, PolicyOutput
 from tasrp.algos.critics import Critics, make_optimizer
 from tasrp.algos.losses import entropy_bonus
 from tasrp.algos.networks import actor_input, actor_input_size, gaussian_actor
-from tasrp.algos.ppo import ppo_update, surrogate_terms
+from tasrp.algos.ppo import ppo_update, schedule_metric_names, surrogate_terms
 from tasrp.config import RunConfig
 from tasrp.env.model import NUM_UAVS
 
@@ -90,5 +90,5 @@ def build_mappo(config: RunConfig) -> Algorithm:
         policy=policy,
         values=critics.values,
         update=update,
-        metric_names=MAPPO_METRICS,
+        metric_names=MAPPO_METRICS + schedule_metric_names(train),
     )

@@ -23,6 +23,8 @@ from tasrp.algos.networks import project_log_std
 from tasrp.config import TrainConfig
 
 Array = jax.Array
+# skrl's KLAdaptiveLR defaults (kl_factor, lr_factor, min_lr, max_lr).
+KL_FACTOR, LR_FACTOR, MIN_LEARNING_RATE, MAX_LEARNING_RATE = 2.0, 1.5, 1e-6, 1e-2
 ActorLossFn = Callable[[Any, Batch, Array], tuple[Array, dict[str, Array]]]
 
 
@@ -104,6 +106,23 @@ def critic_step(
     return optax.apply_updates(critic_params, updates), critic_opt_state, metrics
 
 
+def schedule_metric_names(train: TrainConfig) -> tuple[str, ...]:
+    """The metric `ppo_update` adds under train.lr_schedule: the mean actor learning rate of
+    the update's steps with kl_adaptive, none with the fixed rate."""
+    return ("learning_rate",) if train.lr_schedule == "kl_adaptive" else ()
+
+
+def adapt_learning_rate(opt_state: Any, kl: Array, kl_threshold: float) -> Any:
+    """One step of skrl's KLAdaptiveLR on an `inject_hyperparams` optimiser state: the rate
+    divided by LR_FACTOR when the epoch's mean KL `kl` exceeds KL_FACTOR * kl_threshold,
+    multiplied by it below kl_threshold / KL_FACTOR, kept in [MIN, MAX_LEARNING_RATE]."""
+    rate = opt_state.hyperparams["learning_rate"]
+    rate = jnp.where(kl > KL_FACTOR * kl_threshold, rate / LR_FACTOR, rate)
+    rate = jnp.where(kl < kl_threshold / KL_FACTOR, rate * LR_FACTOR, rate)
+    rate = jnp.clip(rate, MIN_LEARNING_RATE, MAX_LEARNING_RATE)
+    return opt_state._replace(hyperparams={**opt_state.hyperparams, "learning_rate": rate})
+
+
 def ppo_update(
     learner: LearnerState,
     batch: Batch,
@@ -121,7 +140,10 @@ def ppo_update(
     Adam step per minibatch (the log-std projected back into its bounds,
     `networks.project_log_std`), then the critics take theirs. Advantages are normalised over the
     whole batch first. Returned metrics are means over every minibatch step (the KL included).
+    With train.lr_schedule kl_adaptive both learning rates follow the actor's mean KL after
+    each epoch (`adapt_learning_rate`), as skrl's PPO steps its KLAdaptiveLR.
     """
+    adaptive = train.lr_schedule == "kl_adaptive"
     flat = normalize_advantages(flatten_batch(batch))
 
     def minibatch_step(state: LearnerState, minibatch: Batch):
@@ -145,6 +167,8 @@ def ppo_update(
             **critic_metrics,
             "actor_grad_norm": global_norm(grads),
         }
+        if adaptive:
+            metrics["learning_rate"] = state.actor_opt_state.hyperparams["learning_rate"]
         new_state = state.replace(
             actor_params=actor_params,
             actor_opt_state=actor_opt_state,
@@ -155,7 +179,14 @@ def ppo_update(
 
     def epoch(state: LearnerState, epoch_key: Array):
         minibatches = shuffled_minibatches(flat, epoch_key, train.num_minibatches)
-        return jax.lax.scan(minibatch_step, state, minibatches)
+        state, metrics = jax.lax.scan(minibatch_step, state, minibatches)
+        if adaptive:
+            kl, threshold = jnp.mean(metrics["kl"]), train.kl_threshold
+            state = state.replace(
+                actor_opt_state=adapt_learning_rate(state.actor_opt_state, kl, threshold),
+                critic_opt_state=adapt_learning_rate(state.critic_opt_state, kl, threshold),
+            )
+        return state, metrics
 
     learner, metrics = jax.lax.scan(epoch, learner, jax.random.split(key, train.update_epochs))
     return learner, jax.tree_util.tree_map(jnp.mean, metrics)

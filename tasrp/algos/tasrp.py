@@ -42,7 +42,7 @@ from tasrp.algos.networks import (
     actor_input,
     actor_input_size,
 )
-from tasrp.algos.ppo import ppo_update, surrogate_terms
+from tasrp.algos.ppo import ppo_update, schedule_metric_names, surrogate_terms
 from tasrp.config import RunConfig, TasrpConfig, TrainConfig
 from tasrp.env import geometry
 from tasrp.env.model import NUM_UAVS
@@ -301,7 +301,7 @@ def build_tasrp(config: RunConfig, switches: TasrpSwitches | None = None) -> Alg
         policy=policy,
         values=critics.values,
         update=update,
-        metric_names=tasrp_metric_names(TasrpConfig()),
-        reported_metric_names=tasrp_metric_names(cfg),
+        metric_names=tasrp_metric_names(TasrpConfig()) + schedule_metric_names(train),
+        reported_metric_names=tasrp_metric_names(cfg) + schedule_metric_names(train),
         reward_bonus=reward_bonus,
     )
