@@ -8,17 +8,19 @@
 # before the run: where does the rate settle, and does TASRP at 12 % of the budget move
 # towards issue 30's targets (success >= 0.75 / 0.71 / 0.68, obstacle crashes < 0.32 /
 # 0.35 / 0.40) beyond its six-seed spread at the fixed rate (success 0.615-0.703 random)?
-# One seed: the device time left on 2026-12-25 held one run.
+# MAPPO beside it: a schedule is a shared setting, so the baseline must be seen under it too
+# (MAPPO's three seeds at the fixed rate: runs 20, 25, 26). Not yet run: the device start
+# failed on 2026-12-25 with too little time left for another.
 name: calibration-probe-kl-adaptive
-description: TASRP at 12 % of the budget, seed 0, skrl's KLAdaptiveLR (kl_threshold 0.016)
+description: TASRP and MAPPO at 12 % of the budget, seeds 0-2, skrl's KLAdaptiveLR (kl_threshold 0.016)
 base:
   train:
     lr_schedule: kl_adaptive
 grid:
-  algorithm: [tasrp]
+  algorithm: [tasrp, mappo]
   scenario: [mixed]
   noise: [clean]
-  seed: [0]
+  seed: [0, 1, 2]
 eval:
   protocol: validation
   scenarios: [random, blocking, gate]
