@@ -105,10 +105,11 @@ def run(envs: int, iterations: int, every: int, train: dict[str, Any] | None = N
     state = trainer.init(seed_key(0))
     points = []
     for iteration in range(0, iterations, every):
+        if iteration:
+            state, _ = trainer.run_chunk(state, every)
         numbers = jax.tree_util.tree_map(float, jax.device_get(probe(state)))
         points.append({"iteration": iteration, **numbers})
         print(json.dumps(points[-1]), flush=True)
-        state, _ = trainer.run_chunk(state, every)
     return points
 
 

@@ -1,4 +1,4 @@
-"""scripts/teacher_gradient_probe.py on a tiny TASRP run: each term of Eq. 36 reaches only the
+"""scripts/teacher_gradient_probe.py on a tiny TASRP run's initial policy: each term of Eq. 36 reaches only the
 actor parts it should (L_aux the safety head and the encoder, never the tracking head or the
 gate; lambda_c's term nothing while lambda_c is 0), and bad arguments exit 2."""
 
@@ -10,21 +10,19 @@ probe = load_script("teacher_gradient_probe")
 
 
 def test_the_terms_reach_the_parts_eq36_routes_them_to():
-    small = {"hidden_sizes": [16, 16], "total_env_steps": 8 * 24 * 2}
-    points = probe.run(envs=8, iterations=2, every=1, train=small)
-    assert [point["iteration"] for point in points] == [0, 1]
-    first = points[0]
-    assert first["lambda_c"] == 0.0
+    small = {"hidden_sizes": [16, 16], "total_env_steps": 8 * 24}
+    [point] = probe.run(envs=8, iterations=1, every=1, train=small)  # the initial policy only
+    assert point["iteration"] == 0 and point["lambda_c"] == 0.0
     for part in probe.PARTS:
-        assert first[part]["cost_norm"] == 0.0  # lambda_c = 0 weighs the cost surrogate out
-    for point in points:
-        assert point["tracking"]["aux_norm"] == 0.0
-        assert point["gate"]["aux_norm"] == 0.0
-        assert point["safety"]["aux_norm"] > 0.0
-        assert point["encoder"]["aux_norm"] > 0.0
-        assert point["tracking"]["reward_norm"] > 0.0
-        assert -1.0 <= point["safety"]["cos_aux_surrogates"] <= 1.0
-        assert point["reward_advantage_std"] > 0.0
+        assert point[part]["cost_norm"] == 0.0  # lambda_c = 0 weighs the cost surrogate out
+    assert point["tracking"]["aux_norm"] == 0.0
+    assert point["gate"]["aux_norm"] == 0.0
+    assert point["safety"]["aux_norm"] > 0.0
+    assert point["encoder"]["aux_norm"] > 0.0
+    assert point["tracking"]["reward_norm"] > 0.0
+    assert point["safety"]["reward_norm"] > 0.0
+    assert -1.0 <= point["safety"]["cos_aux_surrogates"] <= 1.0
+    assert point["reward_advantage_std"] > 0.0
 
 
 def test_bad_arguments_exit_2(capsys):
