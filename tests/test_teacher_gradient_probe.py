@@ -1,6 +1,7 @@
-"""scripts/teacher_gradient_probe.py on a tiny TASRP run's initial policy: each term of Eq. 36 reaches only the
-actor parts it should (L_aux the safety head and the encoder, never the tracking head or the
-gate; lambda_c's term nothing while lambda_c is 0), and bad arguments exit 2."""
+"""scripts/teacher_gradient_probe.py on a tiny TASRP run's initial policy: each term of
+Eq. 36 reaches only the actor parts it should (L_aux the safety head and the encoder, never the
+tracking head or the gate; lambda_c's term nothing while lambda_c is 0), and bad arguments
+exit 2."""
 
 from __future__ import annotations
 
