@@ -170,13 +170,6 @@ class Pieces:
         return Timed(statistics.median(times), self.compile_s[name], flops_of(compiled))
 
 
-def first_minibatch(batch: Batch, key: jax.Array, num_minibatches: int) -> Batch:
-    """Minibatch 0 of the update's first epoch, `[N / M, A, ...]`."""
-    flat = ppo.normalize_advantages(ppo.flatten_batch(batch))
-    minibatches = ppo.shuffled_minibatches(flat, key, num_minibatches)
-    return jax.tree_util.tree_map(lambda x: x[0], minibatches)
-
-
 def optax_step(tx: optax.GradientTransformation) -> Callable:
     """(params, opt_state, grads) -> (params, opt_state): one update and apply of `tx`."""
 
@@ -254,7 +247,7 @@ def measure(
     pieces.add("update_highest", lift(algorithm.update), update_args, "highest")
     if parts is not None:
         count = parts.train.num_minibatches
-        first = lift(lambda b, k: first_minibatch(b, k, count))
+        first = lift(lambda b, k: ppo.first_minibatch(b, k, count))
         minibatch_shape = jax.eval_shape(first, batch_shape, update_key)
 
         def shuffle_epoch(batch, key):

@@ -25,25 +25,16 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+from jax.flatten_util import ravel_pytree
 
 from tasrp.algos import observation_geometry as obs_geo
-from tasrp.algos.ppo import (
-    flatten_batch,
-    normalize_advantages,
-    shuffled_minibatches,
-    surrogate_terms,
-)
+from tasrp.algos.ppo import first_minibatch, surrogate_terms
 from tasrp.algos.rollout import build_batch, collect_rollout
 from tasrp.algos.tasrp import auxiliary_loss
 from tasrp.config import RunConfig, make_run_config
 from tasrp.training.train import Trainer, TrainState, seed_key
 
 PARTS = ("safety", "gate", "tracking", "encoder")
-TERMS = ("reward", "cost", "aux")
-
-
-def _flat(tree: Any) -> jax.Array:
-    return jnp.concatenate([leaf.ravel() for leaf in jax.tree_util.tree_leaves(tree)])
 
 
 def _cosine(a: jax.Array, b: jax.Array) -> jax.Array:
@@ -65,27 +56,26 @@ def make_probe(trainer: Trainer) -> Any:
         )  # fmt: skip
         batch, _ = build_batch(algorithm, learner.critic_params, state.normalizers, transitions,
                                train)  # fmt: skip
-        flat = flatten_batch(batch)
-        minibatches = shuffled_minibatches(normalize_advantages(flat), shuffle_key,
-                                           train.num_minibatches)  # fmt: skip
-        minibatch = jax.tree_util.tree_map(lambda x: x[0], minibatches)
+        minibatch = first_minibatch(batch, shuffle_key, train.num_minibatches)
+        teacher = obs_geo.teacher_residual(minibatch.obs, env, tasrp)
 
-        def term(params: Any, name: str) -> jax.Array:
+        def terms(params: Any) -> dict[str, jax.Array]:
             output = algorithm.policy(params, minibatch.obs_norm, minibatch.obs)
             surrogates = surrogate_terms(output, minibatch, train.clip_eps)
-            teacher = obs_geo.teacher_residual(minibatch.obs, env, tasrp)
-            aux = auxiliary_loss(output.extras["residual"], teacher, tasrp.aux_weight)
-            return {"reward": surrogates.reward_loss, "cost": learner.lagrange *
-                    surrogates.cost_loss, "aux": aux}[name]  # fmt: skip
+            return {
+                "reward": surrogates.reward_loss,
+                "cost": learner.lagrange * surrogates.cost_loss,
+                "aux": auxiliary_loss(output.extras["residual"], teacher, tasrp.aux_weight),
+            }
 
-        grads = {name: jax.grad(term)(learner.actor_params, name) for name in TERMS}
+        grads = jax.jacrev(terms)(learner.actor_params)  # {term: gradient tree}
         numbers: dict[str, Any] = {
             "lambda_c": learner.lagrange,
-            "reward_advantage_std": jnp.std(flat.reward_advantage),
-            "cost_advantage_std": jnp.std(flat.cost_advantage),
+            "reward_advantage_std": jnp.std(batch.reward_advantage),
+            "cost_advantage_std": jnp.std(batch.cost_advantage),
         }
         for part in PARTS:
-            vectors = {name: _flat(grads[name]["params"][part]) for name in TERMS}
+            vectors = {name: ravel_pytree(grad["params"][part])[0] for name, grad in grads.items()}
             numbers[part] = {
                 **{f"{name}_norm": jnp.linalg.norm(v) for name, v in vectors.items()},
                 "cos_aux_surrogates": _cosine(vectors["aux"], vectors["reward"] + vectors["cost"]),

@@ -36,10 +36,8 @@ TEST_PROTOCOL, VALIDATION_PROTOCOL = "test", "validation"
 EVAL_PROTOCOLS = (TEST_PROTOCOL, VALIDATION_PROTOCOL)
 COMPUTE_DTYPES = ("float32", "bfloat16")  # train.compute_dtype
 # train.lr_schedule: Table 5's fixed rate, or skrl's KLAdaptiveLR as IsaacLab's skrl agent
-# configs use it (docs/training.md "A KL-adaptive learning rate"); built for the algorithms
-# whose epochs are `ppo.ppo_update`'s.
+# configs use it (docs/training.md "A KL-adaptive learning rate").
 LR_SCHEDULES = ("fixed", "kl_adaptive")
-KL_ADAPTIVE_ALGORITHMS = ("mappo", *(name for name in ALGORITHM_NAMES if name.startswith("tasrp")))
 _CONFIG_HASH = re.compile(r"[0-9a-f]{64}")
 
 
@@ -158,6 +156,8 @@ ABLATION_FLAGS: dict[str, dict[str, bool]] = {
     "tasrp-no-cost": {"use_cost": False},
     "tasrp-no-gate-no-cost": {"use_explicit_risk": False, "use_cost": False},
 }
+# kl_adaptive is built for the algorithms whose epochs are `ppo.ppo_update`'s.
+KL_ADAPTIVE_ALGORITHMS = ("mappo", *ABLATION_FLAGS)
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ import tasrp  # noqa: F401  (before jax: sets the CPU XLA flag)
 import jax
 import jax.numpy as jnp
 import pytest
-from test_tasrp_algorithm import synthetic_batch
+from test_tasrp_algorithm import synthetic_batch, update_config
 
 from tasrp.algos import build_algorithm
 from tasrp.algos.critics import make_optimizer
@@ -46,11 +46,7 @@ def test_adapt_learning_rate_is_skrls_kl_adaptive_step(rate, kl, expected):
 def test_update_raises_both_rates_after_each_epoch_when_the_kl_is_small(name):
     """kl_threshold 1: every epoch's KL is far below 0.5, so each of the 2 epochs multiplies
     both rates by 1.5; the reported rate is the mean over the 4 minibatch steps."""
-    train = {
-        "hidden_sizes": [16, 16], "num_envs": 6, "rollout_length": 4, "num_minibatches": 2,
-        "update_epochs": 2, "total_env_steps": 24, **ADAPTIVE, "kl_threshold": 1.0,
-    }
-    algorithm = build_algorithm(make_run_config(name, train=train))
+    algorithm = build_algorithm(update_config(name, **ADAPTIVE, kl_threshold=1.0))
     learner = algorithm.init(jax.random.PRNGKey(1), idx.OBS_SIZE, idx.GLOBAL_STATE_SIZE + 2)
     batch = synthetic_batch(algorithm, learner.actor_params, jax.random.PRNGKey(2))
     new, metrics = jax.jit(algorithm.update)(learner, batch, jax.random.PRNGKey(3))

@@ -261,7 +261,9 @@ def update_algorithm(name):
     return algorithm, jax.jit(algorithm.update)
 
 
-def update_config(name):
+def update_config(name, **train_overrides):
+    """The update-test sizes (4 steps x 6 envs, 2 epochs of 2 minibatches), then
+    `train_overrides`."""
     train = {
         "hidden_sizes": [16, 16],
         "num_envs": 6,
@@ -269,6 +271,7 @@ def update_config(name):
         "num_minibatches": 2,
         "update_epochs": 2,
         "total_env_steps": 24,
+        **train_overrides,
     }
     return make_run_config(name, train=train)
 

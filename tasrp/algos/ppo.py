@@ -43,6 +43,15 @@ def shuffled_minibatches(batch: Batch, key: Array, num_minibatches: int) -> Batc
     )
 
 
+def first_minibatch(batch: Batch, key: Array, num_minibatches: int) -> Batch:
+    """Minibatch 0 of `ppo_update`'s first epoch on `batch` `[T, B, ...]` with shuffle key
+    `key`: `[T * B / M, ...]`, advantages normalised (benchmarks and diagnostics)."""
+    minibatches = shuffled_minibatches(
+        normalize_advantages(flatten_batch(batch)), key, num_minibatches
+    )
+    return jax.tree_util.tree_map(lambda x: x[0], minibatches)
+
+
 def normalize_advantages(batch: Batch) -> Batch:
     """Reward advantages standardised over the batch; cost advantages only centred."""
     return batch._replace(
